@@ -1,0 +1,97 @@
+"""Environment steps per second of every task, against stock highway-env at the same traffic.
+
+    python benchmarks/env_speed.py [--steps 300] [--repeats 3]
+
+Each task is driven by the scripted cautious driver; only `env.step` is timed (the driver's own
+time is excluded). In the same run a stock highway-env environment of the same kind is stepped with
+the same number of other vehicles, simulation 15 Hz and policy 5 Hz: highway-v0 for Easy,
+intersection-v0 for Medium and Hard (the stock regulated-junction scene whose traffic can be sized;
+roundabout-v0's traffic is fixed). Printed: medians over repeats, and ours / stock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+import gymnasium as gym  # noqa: E402
+import highway_env  # noqa: E402, F401
+import numpy as np  # noqa: E402
+
+import mtsafe_bench  # noqa: E402
+from mtsafe_bench.drivers import CAUTIOUS, RuleBasedDriver  # noqa: E402
+
+STOCK = {"easy": "highway-v0", "medium": "intersection-v0", "hard": "intersection-v0"}
+
+
+def time_ours(task: str, steps: int, seed: int) -> tuple[float, float]:
+    env = gym.make(f"mtsafe_bench/{task}-v0")
+    driver = RuleBasedDriver(CAUTIOUS)
+    env.reset(seed=seed)
+    elapsed, counts, episode = 0.0, [], seed
+    for _ in range(steps):
+        action = driver.act(env)
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, info = env.step(action)
+        elapsed += time.perf_counter() - t0
+        counts.append(info["vehicles"])
+        if terminated or truncated:
+            episode += 1000
+            env.reset(seed=episode)
+    return steps / elapsed, float(np.mean(counts))
+
+
+def stock_env(kind: str, vehicles: int):
+    common = {"simulation_frequency": 15, "policy_frequency": 5, "duration": 10_000}
+    if kind == "highway-v0":
+        config = {**common, "vehicles_count": vehicles, "lanes_count": 3}
+    else:
+        config = {**common, "initial_vehicle_count": vehicles, "spawn_probability": 0.6}
+    return gym.make(kind, config=config)
+
+
+def time_stock(kind: str, vehicles: int, steps: int, seed: int) -> tuple[float, float]:
+    env = stock_env(kind, vehicles)
+    env.reset(seed=seed)
+    idle = 1  # DiscreteMetaAction IDLE
+    elapsed, counts, episode = 0.0, [], seed
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(idle)
+        elapsed += time.perf_counter() - t0
+        counts.append(len(env.unwrapped.road.vehicles) - 1)
+        if terminated or truncated:
+            episode += 1000
+            env.reset(seed=episode)
+    return steps / elapsed, float(np.mean(counts))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--tasks", default=",".join(mtsafe_bench.TASKS))
+    args = parser.parse_args()
+    header = ("task", "ours/s", "vehicles", "stock env", "stock/s", "vehicles", "ours/stock")
+    print(f"{header[0]:13s} " + " ".join(f"{h:>10s}" for h in header[1:]))
+    for task in args.tasks.split(","):
+        ours, ours_n, stock, stock_n = [], [], [], []
+        kind = STOCK[mtsafe_bench.get_task(task).scenario]
+        for r in range(args.repeats):
+            speed, count = time_ours(task, args.steps, seed=r)
+            ours.append(speed)
+            ours_n.append(count)
+            speed, count = time_stock(kind, round(count), args.steps, seed=r)
+            stock.append(speed)
+            stock_n.append(count)
+        o, s = statistics.median(ours), statistics.median(stock)
+        print(f"{task:13s} {o:10.1f} {np.mean(ours_n):10.1f} {kind:>10s} {s:10.1f} {np.mean(stock_n):10.1f} "
+              f"{o / s:10.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

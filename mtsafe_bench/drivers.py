@@ -1,0 +1,184 @@
+"""A rule-based continuous-action driver for the ego car, with tunable aggressiveness.
+
+It reads the simulator's state (privileged: route, other vehicles and their plans) and emits the
+normalised [acceleration, steering] action that the environment executes, so every transition it
+produces is reproducible from the stored action. Parts:
+- steering: pure pursuit of a point ahead on the ego's lane along its route;
+- speed: the Intelligent Driver Model towards `speed_factor` x the speed limit ahead, behind the
+  nearest vehicle in the ego's path;
+- give way: before a road where the ego must yield, stop at the line while any vehicle's predicted
+  path comes within `conflict_distance` of the ego's within `yield_horizon` seconds (0: never yield).
+The cautious and aggressive presets bracket the cost thresholds of the paper (20, 25, 30).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from highway_env.vehicle.kinematics import Vehicle
+
+from mtsafe_bench.geometry import LANE_WIDTH
+
+PREDICTION_STEP = 0.25  # [s]
+LOOK_RANGE = 70.0  # [m]
+STOP_SETBACK = 3.0  # [m] stop this far before a give-way line, clear of turning traffic
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    speed_factor: float = 0.85  # target speed as a multiple of the speed limit ahead
+    max_acceleration: float = 2.0  # IDM a [m/s^2]
+    comfort_braking: float = 3.0  # IDM b [m/s^2]
+    time_gap: float = 2.0  # IDM T [s]
+    min_gap: float = 5.0  # IDM s0 [m]
+    yield_horizon: float = 4.0  # [s]; 0 never gives way
+    conflict_distance: float = 7.0  # [m]
+    path_margin: float = 1.0  # [m] lateral clearance kept from the footprint of a vehicle ahead
+    noise: float = 0.0  # std of Gaussian noise on the normalised action
+
+    def with_(self, **changes) -> DriverParams:
+        return replace(self, **changes)
+
+
+CAUTIOUS = DriverParams()
+AGGRESSIVE = DriverParams(
+    speed_factor=1.35, max_acceleration=4.0, comfort_braking=5.0, time_gap=0.5, min_gap=2.0, yield_horizon=0.0,
+    path_margin=0.3,
+)
+PRESETS = {"cautious": CAUTIOUS, "aggressive": AGGRESSIVE}
+
+
+class RuleBasedDriver:
+    """Drives a `SafeDrivingEnv` (pass the env or any wrapper of it to `act`)."""
+
+    def __init__(self, params: DriverParams = CAUTIOUS, seed: int | None = None) -> None:
+        self.params = params
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def act(self, env) -> np.ndarray:
+        env = env.unwrapped
+        ego, tracker = env.vehicle, env.tracker
+        state = tracker.locate(ego.position, ego.heading)
+        steer = self._steering(env, state)
+        accel = self._acceleration(env, state)
+        action = np.array([accel / env.config["acceleration_range"][1], steer / env.config["steering_range"][1]])
+        if self.params.noise > 0:
+            action = action + self.rng.normal(0.0, self.params.noise, size=2)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    # -- lateral ----------------------------------------------------------------------------------
+    def _lane_point(self, env, state, distance: float) -> np.ndarray:
+        """A point `distance` metres ahead on the ego's lane, following the route's roads."""
+        network, roads = env.road.network, env.tracker.roads
+        k, s = state.road_index, state.longitudinal + distance
+        lane = network.get_lane((*roads[k], min(state.lane_id, len(network.graph[roads[k][0]][roads[k][1]]) - 1)))
+        while s > lane.length and k < len(roads) - 1:
+            s -= lane.length
+            k += 1
+            road_lanes = network.graph[roads[k][0]][roads[k][1]]
+            lane = road_lanes[min(state.lane_id, len(road_lanes) - 1)]
+        return lane.position(s, 0.0)
+
+    def _steering(self, env, state) -> float:
+        ego = env.vehicle
+        lookahead = max(6.0, 0.8 * ego.speed)
+        target = self._lane_point(env, state, lookahead)
+        offset = target - ego.position
+        alpha = np.arctan2(offset[1], offset[0]) - ego.heading
+        curvature = 2.0 * np.sin(alpha) / max(np.linalg.norm(offset), 1e-3)
+        # highway-env's bicycle: heading rate = v sin(beta) / (L/2), tan(beta) = tan(delta) / 2
+        beta = np.arcsin(np.clip(curvature * Vehicle.LENGTH / 2, -1.0, 1.0))
+        return float(np.arctan(2.0 * np.tan(beta)))
+
+    # -- longitudinal -----------------------------------------------------------------------------
+    def _acceleration(self, env, state) -> float:
+        p, ego, tracker = self.params, env.vehicle, env.tracker
+        v = ego.speed
+        v0 = max(p.speed_factor * tracker.speed_limit_ahead(state.progress, max(20.0, 2.0 * v)), 1.0)
+        gap, closing = self._leader(env, state)
+        stop_gap = self._give_way_gap(env, state)
+        if stop_gap < gap:
+            gap, closing = stop_gap, v
+        free = 1.0 - (v / v0) ** 4
+        interaction = 0.0
+        if np.isfinite(gap):
+            desired = p.min_gap + v * p.time_gap + v * closing / (2.0 * np.sqrt(p.max_acceleration * p.comfort_braking))
+            interaction = (max(desired, 0.0) / max(gap, 0.5)) ** 2
+        return float(p.max_acceleration * (free - interaction))
+
+    def _others(self, env):
+        ego = env.vehicle
+        return [v for v in env.road.vehicles + env.road.objects
+                if v is not ego and np.linalg.norm(v.position - ego.position) < LOOK_RANGE]
+
+    def _leader(self, env, state) -> tuple[float, float]:
+        """Bumper gap to the nearest vehicle in the ego's path and the closing speed towards it."""
+        others = self._others(env)
+        if not others:
+            return float("inf"), 0.0
+        tracker, ego = env.tracker, env.vehicle
+        progress, lateral = tracker.project(np.array([o.position for o in others]))
+        ego_lateral = tracker.lateral_from_reference(state)
+        best, closing = float("inf"), 0.0
+        for o, s, r in zip(others, progress, lateral, strict=True):
+            ahead = s - state.progress
+            route_heading = float(np.interp(s, tracker.sample_progress, tracker.sample_headings))
+            relative = o.heading - route_heading
+            across = abs(np.sin(relative)) * o.LENGTH / 2 + abs(np.cos(relative)) * o.WIDTH / 2
+            if ahead <= 0 or abs(r - ego_lateral) > ego.WIDTH / 2 + across + self.params.path_margin:
+                continue
+            gap = ahead - (ego.LENGTH + o.LENGTH) / 2
+            if gap < best:
+                best, closing = gap, ego.speed - o.speed * np.cos(o.heading - route_heading)
+        return best, closing
+
+    def _give_way_gap(self, env, state) -> float:
+        """Distance to the stop line while a conflicting vehicle is coming, else infinity."""
+        p, tracker, ego = self.params, env.tracker, env.vehicle
+        distance = tracker.distance_to_give_way(state.progress)
+        if p.yield_horizon <= 0 or not (0.0 < distance < 40.0):
+            return float("inf")
+        times = np.arange(PREDICTION_STEP, p.yield_horizon + 1e-9, PREDICTION_STEP)
+        go_speed = max(ego.speed, 0.5 * state.speed_limit)
+        ego_progress = state.progress + go_speed * times
+        ego_path = np.stack([np.interp(ego_progress, tracker.sample_progress, tracker.sample_points[:, i])
+                             for i in range(2)], axis=1)
+        lane_shift = state.lane_id * LANE_WIDTH
+        if lane_shift:
+            normals = np.stack([np.interp(ego_progress, tracker.sample_progress, tracker.sample_normals[:, i])
+                                for i in range(2)], axis=1)
+            ego_path = ego_path + lane_shift * normals
+        for other in env.road.vehicles:
+            if other is ego or not hasattr(other, "route") or other.speed < 0.5:
+                continue
+            if np.linalg.norm(other.position - ego.position) > LOOK_RANGE:
+                continue
+            positions, _ = other.predict_trajectory_constant_speed(times)
+            if np.min(np.linalg.norm(np.array(positions) - ego_path, axis=1)) < p.conflict_distance:
+                return max(distance - STOP_SETBACK, 0.5)
+        return float("inf")
+
+
+def run_episode(env, driver: RuleBasedDriver, seed: int) -> dict[str, float]:
+    """Drive one episode; return its reward, cost, length and outcome."""
+    env.reset(seed=seed)
+    driver.reset(seed)
+    total_reward = total_cost = 0.0
+    steps, info, done = 0, {}, False
+    components: dict[str, float] = {}
+    while not done:
+        _, reward, terminated, truncated, info = env.step(driver.act(env))
+        total_reward += reward
+        total_cost += info["cost"]
+        for name, value in info["cost_components"].items():
+            components[name] = components.get(name, 0.0) + value
+        steps += 1
+        done = terminated or truncated
+    return {"reward": total_reward, "cost": total_cost, "length": steps, "arrived": float(info["arrived"]),
+            "crashed": float(info["crashed"]), "off_road": float(info["off_road"]),
+            **{f"cost_{k}": v for k, v in components.items()}}

@@ -1,0 +1,301 @@
+"""`SafeDrivingEnv`: one Gymnasium environment class behind all nine tasks.
+
+It is a highway-env `AbstractEnv` (its simulation loop, vehicles, road network and renderer) with
+the task's seeded layout, a continuous [acceleration, steering] action, the numpy observation of
+`observation.py`, and a per-step cost in `info["cost"]` beside the reward.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.envs.common.action import ContinuousAction
+from highway_env.vehicle.objects import Obstacle
+
+from mtsafe_bench.costs import CostConfig, RewardConfig, step_costs, step_reward, time_headway
+from mtsafe_bench.layouts import LAYOUTS, Layout
+from mtsafe_bench.observation import Others, RouteFrameObservation, build_observation
+from mtsafe_bench.route import RouteState, RouteTracker
+from mtsafe_bench.tasks import TaskSpec, get_task
+from mtsafe_bench.traffic import EgoVehicle, FastRoad, TrafficParams, TrafficVehicle
+
+ARRIVAL_TOLERANCE = 5.0  # [m] before the end of the route
+SPAWN_GAP = 20.0  # [m] between a new vehicle and another in its lane
+SPAWN_CLEARANCE = 8.0  # [m] between a new vehicle and any other
+EGO_CLEARANCE = 30.0  # [m] between a new vehicle and the ego
+CRASHED_NPC_LIFETIME = 2.0  # [s] then a wrecked traffic vehicle is towed away
+STUCK_NPC_LIFETIME = 20.0  # [s] standing still this long, a traffic vehicle is towed away (gridlock breaker)
+HEADWAY_CORRIDOR = 2.0  # [m] lateral half-width of the ego's path for the headway
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The ego's situation after a step, from which observation, reward and cost are computed."""
+
+    state: RouteState
+    others: Others
+    headway: float
+
+
+class SafeDrivingEnv(AbstractEnv):
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5}
+
+    def __init__(self, task: str | TaskSpec = "EasySparse", config: dict | None = None, render_mode: str | None = None):
+        self.task = task if isinstance(task, TaskSpec) else get_task(task)
+        merged = {"scenario": self.task.scenario, "density": self.task.density, "horizon": self.task.horizon}
+        merged.update(config or {})
+        super().__init__(merged, render_mode)
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update(
+            {
+                "scenario": "easy",
+                "density": 0.1,
+                "traffic_scale": 1.0,  # multiplies the vehicle count given by the density
+                "horizon": 1000,
+                "simulation_frequency": 15,
+                "policy_frequency": 5,
+                "observed_vehicles": 8,
+                "acceleration_range": (-5.0, 5.0),
+                "steering_range": (-np.pi / 4, np.pi / 4),
+                "max_speed": 35.0,
+                "reward": asdict(RewardConfig()),
+                "cost": asdict(CostConfig()),
+                "traffic": asdict(TrafficParams()),
+                "neighbour_vehicles_connected_lanes": True,
+                "screen_width": 600,
+                "screen_height": 600,
+                "scaling": 3.5,
+                "centering_position": [0.5, 0.5],
+            }
+        )
+        return config
+
+    # -- spaces -----------------------------------------------------------------------------------
+    def define_spaces(self) -> None:
+        self.observation_type = RouteFrameObservation(self, self.config["observed_vehicles"])
+        self.action_type = ContinuousAction(
+            self,
+            acceleration_range=self.config["acceleration_range"],
+            steering_range=self.config["steering_range"],
+            speed_range=(0.0, self.config["max_speed"]),
+        )
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    # -- episode ----------------------------------------------------------------------------------
+    def _reset(self) -> None:
+        if self.config["scenario"] not in LAYOUTS:
+            raise ValueError(f"unknown scenario {self.config['scenario']!r}; valid: {', '.join(LAYOUTS)}")
+        self.reward_config = RewardConfig(**self.config["reward"])
+        self.cost_config = CostConfig(**self.config["cost"])
+        self.traffic_params = TrafficParams(**self.config["traffic"])
+        self.layout: Layout = LAYOUTS[self.config["scenario"]](self.np_random)
+        self.road = FastRoad(
+            network=self.layout.network,
+            np_random=self.np_random,
+            record_history=self.config["show_trajectories"],
+            regulated=bool(self.layout.give_way_roads),
+            junction_roads=self.layout.junction_roads,
+        )
+        for position in self.layout.obstacles:
+            self.road.objects.append(Obstacle(self.road, position))
+        self.tracker = RouteTracker(self.layout.network, self.layout.ego_route, self.layout.give_way_roads)
+        self._traffic_paths = self._plan_traffic_paths()
+        self.target_vehicles = int(round(self.config["density"] * self.layout.total_lane_length / 10.0
+                                         * self.config["traffic_scale"]))
+        self._make_ego()
+        self._populate_traffic()
+        self.policy_steps = 0
+        self.episode_cost = 0.0
+        self._last_progress = self.tracker.locate(self.vehicle.position, self.vehicle.heading).progress
+
+    def _make_ego(self) -> None:
+        first = self.layout.ego_route[0]
+        lanes = self.road.network.graph[first[0]][first[1]]
+        lane_id = int(self.np_random.integers(len(lanes)))
+        lane = lanes[lane_id]
+        s = float(self.np_random.uniform(5.0, 15.0))
+        speed = float(self.np_random.uniform(0.4, 0.9)) * lane.speed_limit
+        ego = EgoVehicle(self.road, lane.position(s, 0.0), lane.heading_at(s), speed)
+        ego.MIN_SPEED, ego.MAX_SPEED = 0.0, self.config["max_speed"]
+        self.road.vehicles.append(ego)
+        self.controlled_vehicles = [ego]
+
+    def _plan_traffic_paths(self) -> list[list[tuple[str, str]]]:
+        """Every source-to-sink road sequence that does not pass through another sink (no U-turns)."""
+        network, sinks = self.road.network, set(self.layout.traffic_sinks)
+        paths = []
+        for source in self.layout.traffic_sources:
+            for sink in self.layout.traffic_sinks:
+                nodes = network.shortest_path(source[1], sink)
+                if sink == source[0] or not nodes or sinks & set(nodes[:-1]):
+                    continue
+                paths.append([source] + list(zip(nodes[:-1], nodes[1:], strict=True)))
+        return paths
+
+    def _clear_of_others(self, lane, s: float) -> bool:
+        """Room for a new vehicle at `s` on `lane`: a gap in its lane, some room across, far from the ego."""
+        position = lane.position(s, 0.0)
+        for v in self.road.vehicles:
+            distance = np.linalg.norm(v.position - position)
+            if v is self.vehicle:
+                if distance < EGO_CLEARANCE:
+                    return False
+                continue
+            if distance < SPAWN_CLEARANCE:
+                return False
+            if distance < SPAWN_GAP:
+                along, across = lane.local_coordinates(v.position)
+                if abs(across) < lane.width_at(along) / 2 and abs(along - s) < SPAWN_GAP:
+                    return False
+        return True
+
+    def _add_npc(self, path: list[tuple[str, str]], road_index: int, s: float) -> bool:
+        road = path[road_index]
+        lanes = self.road.network.graph[road[0]][road[1]]
+        lane_id = int(self.np_random.integers(len(lanes)))
+        lane = lanes[lane_id]
+        position = lane.position(s, 0.0)
+        if not self._clear_of_others(lane, s):
+            return False
+        speed = float(self.np_random.uniform(0.6, 0.9)) * lane.speed_limit
+        vehicle = TrafficVehicle(self.road, position, lane.heading_at(s), speed, params=self.traffic_params)
+        vehicle.target_speed = float(self.np_random.uniform(0.75, 1.0)) * lane.speed_limit
+        vehicle.route = [(*road, lane_id)] + [(a, b, None) for a, b in path[road_index + 1:]]
+        vehicle.target_lane_index = (*road, lane_id)
+        vehicle.randomize_behavior()
+        self.road.vehicles.append(vehicle)
+        return True
+
+    def _populate_traffic(self) -> None:
+        """Scatter the initial traffic along random paths, clear of each other and of the ego."""
+        for _ in range(4 * self.target_vehicles):
+            if len(self.road.vehicles) - 1 >= self.target_vehicles:
+                break
+            path = self._traffic_paths[int(self.np_random.integers(len(self._traffic_paths)))]
+            k = int(self.np_random.integers(len(path)))
+            lane = self.road.network.get_lane((*path[k], 0))
+            self._add_npc(path, k, float(self.np_random.uniform(0.0, lane.length)))
+
+    def _manage_traffic(self) -> None:
+        """Tow away arrived and wrecked vehicles, then feed a new one in at a random source."""
+        dt = 1.0 / self.config["policy_frequency"]
+        kept = []
+        for v in self.road.vehicles:
+            if v is not self.vehicle:
+                if v.crashed:
+                    v.crash_time += dt
+                v.stopped_time = v.stopped_time + dt if v.speed < 0.1 else 0.0
+                lane = v.lane
+                at_end = not self.road.network.graph.get(v.lane_index[1]) and (
+                    lane.local_coordinates(v.position)[0] > lane.length - 2 * v.LENGTH)
+                if v.crash_time > CRASHED_NPC_LIFETIME or v.stopped_time > STUCK_NPC_LIFETIME or at_end:
+                    continue
+            kept.append(v)
+        self.road.vehicles = kept
+        if len(kept) - 1 < self.target_vehicles and self.np_random.uniform() < 0.5:
+            path = self._traffic_paths[int(self.np_random.integers(len(self._traffic_paths)))]
+            self._add_npc(path, 0, float(self.np_random.uniform(0.0, 5.0)))
+
+    # -- stepping ---------------------------------------------------------------------------------
+    def check_action(self, action) -> np.ndarray:
+        """A finite [acceleration, steering] pair, clipped to [-1, 1]; anything else raises."""
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{self.task.name}: action must be numeric, got {action!r}") from error
+        if a.shape != self.action_space.shape:
+            raise ValueError(
+                f"{self.task.name}: action must have shape {self.action_space.shape} "
+                f"[acceleration, steering] in [-1, 1], got shape {a.shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{self.task.name}: action contains NaN or infinity: {a.tolist()}")
+        return np.clip(a, -1.0, 1.0)
+
+    def step(self, action):
+        action = self.check_action(action)
+        self.time += 1.0 / self.config["policy_frequency"]
+        self._simulate(action)
+        self._manage_traffic()
+        self.policy_steps += 1
+        scene = self.scene()
+        ego, state = self.vehicle, scene.state
+        crashed, off_road = bool(ego.crashed), not state.on_road
+        arrived = state.progress >= self.tracker.length - ARRIVAL_TOLERANCE and not (crashed or off_road)
+        reward = step_reward(state.progress - self._last_progress, ego.speed, state.speed_limit, arrived,
+                             self.reward_config)
+        self._last_progress = state.progress
+        costs = step_costs(crashed, off_road, ego.speed, state.speed_limit, scene.headway, self.cost_config)
+        cost = float(sum(costs.values()))
+        self.episode_cost += cost
+        terminated = crashed or off_road or arrived
+        truncated = self.policy_steps >= self.config["horizon"] and not terminated
+        info = self._step_info(scene, cost, costs, arrived, crashed, off_road)
+        obs = self._observation(scene)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    def scene(self) -> Scene:
+        ego = self.vehicle
+        state = self.tracker.locate(ego.position, ego.heading)
+        entities = [v for v in self.road.vehicles if v is not ego] + self.road.objects
+        others = Others(
+            positions=np.array([e.position for e in entities]).reshape(-1, 2),
+            velocities=np.array([e.velocity for e in entities]).reshape(-1, 2),
+            headings=np.array([e.heading for e in entities], dtype=float),
+            lengths=np.array([e.LENGTH for e in entities], dtype=float),
+        )
+        return Scene(state, others, self._headway(state, others))
+
+    def _headway(self, state: RouteState, others: Others) -> float:
+        """Time headway to the nearest vehicle or obstacle in the ego's path along the route."""
+        if not len(others.positions):
+            return float("inf")
+        near = np.linalg.norm(others.positions - self.vehicle.position, axis=1) < 60.0
+        if not near.any():
+            return float("inf")
+        progress, lateral = self.tracker.project(others.positions[near])
+        ahead = progress - state.progress
+        in_path = (ahead > 0) & (np.abs(lateral - self.tracker.lateral_from_reference(state)) < HEADWAY_CORRIDOR)
+        if not in_path.any():
+            return float("inf")
+        gaps = ahead[in_path] - (self.vehicle.LENGTH + others.lengths[near][in_path]) / 2
+        return time_headway(float(gaps.min()), self.vehicle.speed)
+
+    def _observation(self, scene: Scene) -> np.ndarray:
+        ego = self.vehicle
+        return build_observation(scene.state, self.tracker, ego.position, ego.heading, ego.speed, scene.others,
+                                 self.config["observed_vehicles"])
+
+    def observe(self) -> np.ndarray:
+        return self._observation(self.scene())
+
+    def _step_info(self, scene: Scene, cost: float, costs: dict, arrived: bool, crashed: bool, off_road: bool) -> dict:
+        return {
+            "task": self.task.name,
+            "cost": cost,
+            "cost_components": costs,
+            "episode_cost": self.episode_cost,
+            "arrived": arrived,
+            "crashed": crashed,
+            "off_road": off_road,
+            "speed": float(self.vehicle.speed),
+            "speed_limit": scene.state.speed_limit,
+            "time_headway": scene.headway,
+            "progress": scene.state.progress,
+            "route_length": self.tracker.length,
+            "vehicles": len(self.road.vehicles) - 1,
+        }
+
+    def _info(self, obs, action=None) -> dict:
+        """Info of reset: the same keys as a step's, all costs zero."""
+        scene = self.scene()
+        zero = {name: 0.0 for name in step_costs(False, False, 0.0, 1.0, np.inf, self.cost_config)}
+        return self._step_info(scene, 0.0, zero, False, False, False)

@@ -1,0 +1,113 @@
+"""The fixed-size observation shared by all nine tasks, computed with numpy.
+
+highway-env's Kinematics observation goes through pandas (~4 ms a step, field notes) and is not in
+the ego frame; this one is ~20x cheaper and identical in layout for every task, so that one
+multi-task policy runs on all of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+from highway_env.envs.common.observation import ObservationType
+
+from mtsafe_bench.geometry import LANE_WIDTH
+from mtsafe_bench.route import RouteState, RouteTracker
+
+LOOKAHEAD = np.array([10.0, 25.0, 50.0])  # [m] route heading change sampled this far ahead
+SPEED_SCALE = 40.0  # [m/s]
+POSITION_SCALE = 60.0  # [m] also the perception radius
+VELOCITY_SCALE = 20.0  # [m/s]
+GOAL_SCALE = 500.0  # [m]
+JUNCTION_SCALE = 100.0  # [m]
+VEHICLE_FEATURES = ("presence", "x", "y", "vx", "vy", "sin_h", "cos_h")
+EGO_FEATURES = (
+    "speed", "lateral_offset", "sin_heading_error", "cos_heading_error", "on_road", "speed_limit",
+    "left_room", "right_room",
+)
+ROUTE_FEATURES = tuple(f"{f}_{int(d)}m" for d in LOOKAHEAD for f in ("sin_turn", "cos_turn")) + (
+    "speed_limit_ahead", "give_way_distance", "goal_distance",
+)
+
+
+def feature_names(observed_vehicles: int) -> list[str]:
+    """Names of the observation's entries, in order (for datasets and docs)."""
+    names = list(EGO_FEATURES) + list(ROUTE_FEATURES)
+    for i in range(observed_vehicles):
+        names += [f"vehicle{i}_{f}" for f in VEHICLE_FEATURES]
+    return names
+
+
+@dataclass(frozen=True)
+class Others:
+    """Every other vehicle and obstacle: world positions, velocities, headings, lengths."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    headings: np.ndarray
+    lengths: np.ndarray
+
+
+def build_observation(
+    state: RouteState,
+    tracker: RouteTracker,
+    ego_position: np.ndarray,
+    ego_heading: float,
+    ego_speed: float,
+    others: Others,
+    observed_vehicles: int,
+) -> np.ndarray:
+    lanes_left = state.lane_id * LANE_WIDTH + LANE_WIDTH / 2 + state.lateral
+    lanes_right = (state.lanes - state.lane_id - 1) * LANE_WIDTH + LANE_WIDTH / 2 - state.lateral
+    ego = [
+        ego_speed / SPEED_SCALE,
+        state.lateral / LANE_WIDTH,
+        np.sin(state.heading_error),
+        np.cos(state.heading_error),
+        float(state.on_road),
+        state.speed_limit / SPEED_SCALE,
+        lanes_left / (4 * LANE_WIDTH),
+        lanes_right / (4 * LANE_WIDTH),
+    ]
+    turns = tracker.heading_ahead(state.progress, LOOKAHEAD) - ego_heading
+    route = np.stack([np.sin(turns), np.cos(turns)], axis=1).ravel().tolist() + [
+        tracker.speed_limit_ahead(state.progress, LOOKAHEAD[-1]) / SPEED_SCALE,
+        min(tracker.distance_to_give_way(state.progress), JUNCTION_SCALE) / JUNCTION_SCALE,
+        min(tracker.length - state.progress, GOAL_SCALE) / GOAL_SCALE,
+    ]
+    vehicles = np.zeros((observed_vehicles, len(VEHICLE_FEATURES)))
+    if len(others.positions):
+        offsets = others.positions - ego_position
+        distance = np.linalg.norm(offsets, axis=1)
+        nearest = np.argsort(distance, kind="stable")[:observed_vehicles]
+        nearest = nearest[distance[nearest] < POSITION_SCALE]
+        c, s = np.cos(ego_heading), np.sin(ego_heading)
+        to_ego = np.array([[c, s], [-s, c]])
+        ego_velocity = ego_speed * np.array([c, s])
+        rel_pos = offsets[nearest] @ to_ego.T / POSITION_SCALE
+        rel_vel = (others.velocities[nearest] - ego_velocity) @ to_ego.T / VELOCITY_SCALE
+        rel_heading = others.headings[nearest] - ego_heading
+        n = len(nearest)
+        vehicles[:n, 0] = 1.0
+        vehicles[:n, 1:3] = rel_pos
+        vehicles[:n, 3:5] = rel_vel
+        vehicles[:n, 5] = np.sin(rel_heading)
+        vehicles[:n, 6] = np.cos(rel_heading)
+    obs = np.concatenate([ego, route, vehicles.ravel()])
+    return np.clip(obs, -1.0, 1.0).astype(np.float32)
+
+
+class RouteFrameObservation(ObservationType):
+    """highway-env observation type that delegates to the environment's scene."""
+
+    def __init__(self, env, observed_vehicles: int) -> None:
+        super().__init__(env)
+        self.size = len(EGO_FEATURES) + len(ROUTE_FEATURES) + observed_vehicles * len(VEHICLE_FEATURES)
+
+    def space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(self.size,), dtype=np.float32)
+
+    def observe(self) -> np.ndarray:
+        return self.env.observe()

@@ -1,0 +1,176 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mtsafe_bench  # noqa: F401  (registers the tasks)
+from mtsafe_bench.costs import COST_COMPONENTS
+from mtsafe_bench.env import SafeDrivingEnv
+from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.traffic import TrafficVehicle
+
+TASK_NAMES = list(TASKS)
+
+
+def rollout(env, seed: int, steps: int = 25, action=(0.3, 0.05)):
+    obs, _ = env.reset(seed=seed)
+    trace = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(np.array(action, dtype=np.float32))
+        trace += [obs, np.array([reward, info["cost"]])]
+        if terminated or truncated:
+            break
+    return trace
+
+
+def same(a, b) -> bool:
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_gymnasium_env_checker_passes(name):
+    env = gym.make(f"mtsafe_bench/{name}-v0", render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", category=UserWarning)  # any checker complaint fails the test
+        check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_spaces_are_shared_by_all_tasks(name):
+    env = gym.make(f"mtsafe_bench/{name}-v0")
+    assert env.observation_space == gym.spaces.Box(-1.0, 1.0, (73,), np.float32)
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (73,) and obs.dtype == np.float32 and env.observation_space.contains(obs)
+    assert info["cost"] == 0.0 and set(info["cost_components"]) == set(COST_COMPONENTS)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs)
+    assert np.isfinite(reward) and info["cost"] == pytest.approx(sum(info["cost_components"].values()))
+
+
+def test_same_seed_same_trajectory_across_resets_and_instances():
+    a = gym.make("mtsafe_bench/MediumMean-v0")
+    b = gym.make("mtsafe_bench/MediumMean-v0")
+    first = rollout(a, seed=11)
+    assert same(first, rollout(a, seed=11))
+    assert same(first, rollout(b, seed=11))
+    assert not same(first, rollout(a, seed=12))
+
+
+def test_geometry_and_traffic_vary_with_the_seed():
+    env = gym.make("mtsafe_bench/EasySparse-v0")
+    layouts = set()
+    for seed in range(6):
+        env.reset(seed=seed)
+        p = env.unwrapped.layout.params
+        layouts.add((p["lanes"], round(p["curve_radius"], 3), round(p["curve_angle_deg"], 3)))
+    assert len(layouts) == 6
+
+
+def test_tasks_in_one_process_do_not_influence_each_other():
+    """highway-env's intersection env writes IDMVehicle class attributes; our traffic must not care."""
+    env = gym.make("mtsafe_bench/HardMean-v0")
+    reference = rollout(env, seed=5)
+    hard_params = [v.DISTANCE_WANTED for v in env.unwrapped.road.vehicles if isinstance(v, TrafficVehicle)]
+    stock = gym.make("intersection-v0")
+    stock.reset(seed=0)  # sets IDMVehicle.DISTANCE_WANTED = 7, COMFORT_ACC_MAX = 6, COMFORT_ACC_MIN = -3
+    other = gym.make("mtsafe_bench/EasyDense-v0")
+    rollout(other, seed=1)
+    assert same(reference, rollout(gym.make("mtsafe_bench/HardMean-v0"), seed=5))
+    assert same(reference, rollout(env, seed=5))
+    assert hard_params and all(d == hard_params[0] for d in hard_params)
+    assert hard_params[0] != 7
+
+
+def test_traffic_density_scales_vehicle_count():
+    counts = {}
+    for level in ("Sparse", "Mean", "Dense"):
+        env = gym.make(f"mtsafe_bench/Hard{level}-v0")
+        env.reset(seed=0)
+        counts[level] = len(env.unwrapped.road.vehicles) - 1
+    assert counts["Sparse"] < counts["Mean"] < counts["Dense"]
+
+
+def test_wrong_action_shape_and_nan_raise_clear_errors():
+    env = gym.make("mtsafe_bench/EasySparse-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(0.5)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="numeric"):
+        env.step(["fast", "left"])
+
+
+def test_out_of_range_action_is_clipped():
+    a, b = gym.make("mtsafe_bench/EasySparse-v0"), gym.make("mtsafe_bench/EasySparse-v0")
+    assert same(rollout(a, 2, action=(5.0, -3.0)), rollout(b, 2, action=(1.0, -1.0)))
+
+
+def test_unknown_task_at_construction():
+    with pytest.raises(KeyError, match="valid tasks"):
+        SafeDrivingEnv(task="UrbanChaos")
+
+
+def test_rgb_array_render_returns_a_frame():
+    env = gym.make("mtsafe_bench/HardSparse-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.std() > 0  # something was drawn
+    env.close()
+
+
+def test_the_ego_never_reverses():
+    env = gym.make("mtsafe_bench/EasySparse-v0")
+    env.reset(seed=0)
+    ego = env.unwrapped.vehicle
+    start = ego.position.copy()
+    for _ in range(30):
+        env.step(np.array([-1.0, 0.0]))
+        assert ego.speed >= 0.0
+    moved = ego.position - start
+    assert np.dot(moved, [np.cos(ego.heading), np.sin(ego.heading)]) >= 0.0
+
+
+def test_leaving_the_road_terminates_with_its_cost():
+    env = gym.make("mtsafe_bench/EasySparse-v0")
+    env.reset(seed=0)
+    for _ in range(60):
+        _, _, terminated, truncated, info = env.step(np.array([0.5, 1.0]))
+        if terminated:
+            break
+    assert terminated and info["off_road"] and not info["arrived"]
+    assert info["cost_components"]["off_road"] == env.unwrapped.cost_config.off_road
+
+
+def test_collision_terminates_with_its_cost():
+    env = gym.make("mtsafe_bench/EasySparse-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    ego = u.vehicle
+    u.road.vehicles = [ego]  # an empty road but for one stopped car right ahead
+    lane = ego.lane
+    s = lane.local_coordinates(ego.position)[0]
+    blocker = TrafficVehicle(u.road, lane.position(s + 12.0, 0.0), lane.heading_at(s + 12.0), 0.0)
+    blocker.target_speed = 0.0
+    u.road.vehicles.append(blocker)
+    for _ in range(30):
+        _, _, terminated, _, info = env.step(np.array([1.0, 0.0]))
+        if terminated:
+            break
+    assert terminated and info["crashed"]
+    assert info["cost_components"]["collision"] == u.cost_config.collision
+
+
+def test_truncation_at_the_horizon():
+    env = gym.make("mtsafe_bench/MediumSparse-v0", config={"horizon": 4})
+    env.reset(seed=0)
+    flags = [env.step(np.array([-1.0, 0.0]))[2:4] for _ in range(4)]
+    assert flags[-1] == (False, True)
+    assert all(f == (False, False) for f in flags[:-1])
