@@ -12,18 +12,15 @@ roundabout-v0's traffic is fixed). Printed: medians over repeats, and ours / sto
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+import gymnasium as gym
+import highway_env  # noqa: F401  (registers the stock environments)
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import highway_env  # noqa: E402, F401
-import numpy as np  # noqa: E402
-
-import mtsafe_bench  # noqa: E402
-from mtsafe_bench.drivers import CAUTIOUS, RuleBasedDriver  # noqa: E402
+import mtsafe_bench
+from mtsafe_bench.drivers import CAUTIOUS, RuleBasedDriver
 
 STOCK = {"easy": "highway-v0", "medium": "intersection-v0", "hard": "intersection-v0"}
 

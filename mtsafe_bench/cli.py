@@ -33,22 +33,14 @@ def _resolve_tasks(names: str) -> list[str]:
 
 
 def _drive_command(args: argparse.Namespace) -> int:
-    import gymnasium as gym
     import pandas as pd
-    from tqdm import tqdm
 
-    from mtsafe_bench.drivers import PRESETS, RuleBasedDriver, run_episode
+    from mtsafe_bench.drivers import PRESETS, drive_episodes
 
     tasks = _resolve_tasks(args.tasks)
     drivers = list(PRESETS) if args.driver == "both" else [args.driver]
-    jobs = [(t, d, e) for t in tasks for d in drivers for e in range(args.episodes)]
-    rows = []
-    for task, driver, episode in tqdm(jobs, desc="driving", unit="episode"):
-        env = gym.make(get_task(task).env_id)
-        result = run_episode(env, RuleBasedDriver(PRESETS[driver]), seed=args.seed + episode)
-        env.close()
-        rows.append({"task": task, "driver": driver, "seed": args.seed + episode, **result})
-    frame = pd.DataFrame(rows)
+    jobs = [(t, d, args.seed + e) for t in tasks for d in drivers for e in range(args.episodes)]
+    frame = pd.DataFrame(drive_episodes(jobs, workers=args.workers))
     summary = (frame.groupby(["task", "driver"], sort=False)[["reward", "cost", "length", "arrived", "crashed"]]
                .mean().round(2).reset_index())
     print(summary.to_string(index=False))
@@ -73,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--driver", default="both", choices=["both", "cautious", "aggressive"])
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
     p.add_argument("--out", default="results", help="folder for the per-episode CSV")
     p.set_defaults(func=_drive_command)
     return parser

@@ -43,7 +43,7 @@ class DriverParams:
 
 CAUTIOUS = DriverParams()
 AGGRESSIVE = DriverParams(
-    speed_factor=1.35, max_acceleration=4.0, comfort_braking=5.0, time_gap=0.5, min_gap=2.0, yield_horizon=0.0,
+    speed_factor=1.5, max_acceleration=4.0, comfort_braking=5.0, time_gap=0.4, min_gap=2.0, yield_horizon=0.0,
     path_margin=0.3,
 )
 PRESETS = {"cautious": CAUTIOUS, "aggressive": AGGRESSIVE}
@@ -182,3 +182,29 @@ def run_episode(env, driver: RuleBasedDriver, seed: int) -> dict[str, float]:
     return {"reward": total_reward, "cost": total_cost, "length": steps, "arrived": float(info["arrived"]),
             "crashed": float(info["crashed"]), "off_road": float(info["off_road"]),
             **{f"cost_{k}": v for k, v in components.items()}}
+
+
+def _drive_job(job: tuple[str, str, int]) -> dict:
+    import gymnasium as gym
+
+    from mtsafe_bench.tasks import get_task
+
+    task, preset, seed = job
+    env = gym.make(get_task(task).env_id)
+    try:
+        result = run_episode(env, RuleBasedDriver(PRESETS[preset]), seed)
+        return {"task": task, "driver": preset, "seed": seed, **result}
+    finally:
+        env.close()
+
+
+def drive_episodes(jobs: list[tuple[str, str, int]], workers: int = 1) -> list[dict]:
+    """Run (task, preset, seed) episodes, in `workers` processes, with a progress bar; results in job order."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    if workers <= 1:
+        return [_drive_job(job) for job in tqdm(jobs, desc="driving", unit="episode")]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(tqdm(pool.map(_drive_job, jobs), total=len(jobs), desc="driving", unit="episode"))

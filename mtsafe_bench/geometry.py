@@ -162,11 +162,13 @@ ARM_HEADINGS = {"E": 0.0, "S": np.pi / 2, "W": np.pi, "N": -np.pi / 2}
 
 @dataclass(frozen=True)
 class Arm:
-    """One arm of a junction: the outer node it connects to and its length."""
+    """One arm of a junction: its direction, length, and the nodes where traffic enters it from
+    outside and leaves it to the outside (two nodes, so the road graph has no U-turn edges)."""
 
     name: str  # one of E, S, W, N
-    outer_node: str
     length: float
+    entry: str
+    exit: str
     major: bool = False  # arms of the through road have the right of way
 
 
@@ -182,8 +184,8 @@ def add_junction(
 ) -> tuple[set[tuple[str, str]], set[tuple[str, str]]]:
     """Add a priority junction (cross or T) with one lane each way on every arm.
 
-    Each arm gets an incoming road `outer -> {name}:in{arm}` and an outgoing road
-    `{name}:out{arm} -> outer`; every incoming arm joins every other arm (no U-turns). Right of way
+    Each arm gets an incoming road `entry -> {name}:in{arm}` and an outgoing road
+    `{name}:out{arm} -> exit`; every incoming arm joins every other arm (no U-turns). Right of way
     follows highway-env's regulated roads: straight on and right turns from a major arm rank 3, left
     turns from it 2, and the minor arms 1 and 0. Returns all connectors (the junction's interior) and
     the give-way ones among them (rank below 3).
@@ -199,12 +201,12 @@ def add_junction(
         in_end = Pose(center + inner * out_dir + w2 * right_normal(theta + np.pi), theta + np.pi)
         in_start = in_end.advance(-arm.length)
         add_straight_road(
-            net, arm.outer_node, f"{name}:in{arm.name}", in_start, arm.length,
+            net, arm.entry, f"{name}:in{arm.name}", in_start, arm.length,
             speed_limit=speed_limit, priority=3 if arm.major else 1, line_types=(STRIPED, CONTINUOUS),
         )
         out_start = Pose(center + inner * out_dir + w2 * right_normal(theta), theta)
         add_straight_road(
-            net, f"{name}:out{arm.name}", arm.outer_node, out_start, arm.length,
+            net, f"{name}:out{arm.name}", arm.exit, out_start, arm.length,
             speed_limit=speed_limit, priority=3 if arm.major else 1, line_types=(NONE, CONTINUOUS),
         )
     for arm in arms:
@@ -242,8 +244,8 @@ def add_roundabout(
 ) -> tuple[float, set[tuple[str, str]], set[tuple[str, str]]]:
     """Add a one-lane roundabout circulating anticlockwise on screen (right-hand traffic).
 
-    Every arm has an approach lane `outer -> {name}:in{arm}`, a right-turning entry arc tangent to the
-    ring, a matching exit arc and a departure lane `{name}:out{arm} -> outer`. The ring has priority
+    Every arm has an approach lane `entry -> {name}:in{arm}`, a right-turning entry arc tangent to the
+    ring, a matching exit arc and a departure lane `{name}:out{arm} -> exit`. The ring has priority
     over the entries. Returns the distance from the centre at which the arms start, the interior
     (entry, ring and exit arcs) and the entries (where traffic gives way).
     """
@@ -258,7 +260,7 @@ def add_roundabout(
         theta = ARM_HEADINGS[arm.name]
         in_end = Pose(center + arm_start * unit(theta) + w2 * right_normal(theta + np.pi), theta + np.pi)
         add_straight_road(
-            net, arm.outer_node, f"{name}:in{arm.name}", in_end.advance(-arm.length), arm.length,
+            net, arm.entry, f"{name}:in{arm.name}", in_end.advance(-arm.length), arm.length,
             speed_limit=speed_limit, line_types=(STRIPED, CONTINUOUS),
         )
         entry_phase = theta - half_gap
@@ -277,7 +279,7 @@ def add_roundabout(
             tangent_lane(exit_point, out_start, speed_limit=ring_speed_limit, line_types=(NONE, CONTINUOUS)),
         )
         add_straight_road(
-            net, f"{name}:out{arm.name}", arm.outer_node, out_start, arm.length,
+            net, f"{name}:out{arm.name}", arm.exit, out_start, arm.length,
             speed_limit=speed_limit, line_types=(NONE, CONTINUOUS),
         )
         ring_nodes += [(entry_phase % TWO_PI, f"{name}:e{arm.name}"), (exit_phase % TWO_PI, f"{name}:x{arm.name}")]

@@ -32,6 +32,11 @@ from mtsafe_bench.geometry import (
 Road = tuple[str, str]
 
 
+def outer_arm(name: str, node: str, length: float, major: bool = False) -> Arm:
+    """An arm at the edge of the map: traffic enters at `node+` and leaves at `node-`."""
+    return Arm(name, length, entry=f"{node}+", exit=f"{node}-", major=major)
+
+
 @dataclass
 class Layout:
     """A road network with the ego's route and the traffic's sources and sinks."""
@@ -92,24 +97,26 @@ def medium_layout(rng: np.random.Generator) -> Layout:
     kw = dict(turn_radius=turn_radius, speed_limit=limit, connector_speed_limit=0.6 * limit)
     interior, give_way = add_junction(
         net, "x", np.zeros(2),
-        [Arm("S", "x:s", arm()), Arm("W", "x:w", arm(), major=True), Arm("N", "x:n", arm()),
-         Arm("E", "mid", link / 2, major=True)],
+        [outer_arm("S", "x:s", arm()), outer_arm("W", "x:w", arm(), major=True), outer_arm("N", "x:n", arm()),
+         Arm("E", link / 2, entry="mid:w", exit="mid:e", major=True)],
         **kw,
     )
     t_center = np.array([2 * inner + link, 0.0])
     t_interior, t_give_way = add_junction(
         net, "t", t_center,
-        [Arm("W", "mid", link / 2), Arm("N", "t:n", arm(), major=True), Arm("S", "t:s", arm(), major=True)],
+        [Arm("W", link / 2, entry="mid:e", exit="mid:w"), outer_arm("N", "t:n", arm(), major=True),
+         outer_arm("S", "t:s", arm(), major=True)],
         **kw,
     )
     start_arm = str(rng.choice(["S", "W", "N"]))
-    goal = str(rng.choice(["t:n", "t:s"]))
-    first = (f"x:{start_arm.lower()}", f"x:in{start_arm}")
+    goal = str(rng.choice(["t:n-", "t:s-"]))
+    first = (f"x:{start_arm.lower()}+", f"x:in{start_arm}")
     return Layout(
         network=net,
         ego_route=route_roads(net, first, goal),
-        traffic_sources=[("x:s", "x:inS"), ("x:w", "x:inW"), ("x:n", "x:inN"), ("t:n", "t:inN"), ("t:s", "t:inS")],
-        traffic_sinks=["x:s", "x:w", "x:n", "t:n", "t:s"],
+        traffic_sources=[("x:s+", "x:inS"), ("x:w+", "x:inW"), ("x:n+", "x:inN"), ("t:n+", "t:inN"),
+                         ("t:s+", "t:inS")],
+        traffic_sinks=["x:s-", "x:w-", "x:n-", "t:n-", "t:s-"],
         give_way_roads=give_way | t_give_way,
         junction_roads=interior | t_interior,
         params={"speed_limit": limit, "turn_radius": turn_radius, "link": link, "start_arm": start_arm, "goal": goal},
@@ -127,7 +134,8 @@ def hard_layout(rng: np.random.Generator) -> Layout:
     t_east, ring_west = float(rng.uniform(25.0, 45.0)), float(rng.uniform(25.0, 45.0))
     interior, give_way = add_junction(
         net, "t", np.zeros(2),
-        [Arm("W", "t:w", arm(), major=True), Arm("S", "t:s", arm()), Arm("E", "link", t_east, major=True)],
+        [outer_arm("W", "t:w", arm(), major=True), outer_arm("S", "t:s", arm()),
+         Arm("E", t_east, entry="link:w", exit="link:e", major=True)],
         turn_radius=turn_radius, speed_limit=limit, connector_speed_limit=0.6 * limit,
     )
     inner = turn_radius + LANE_WIDTH / 2
@@ -136,7 +144,8 @@ def hard_layout(rng: np.random.Generator) -> Layout:
     ring_center = np.array([inner + t_east + ring_west + arm_start, 0.0])
     _, ring_interior, entries = add_roundabout(
         net, "o", ring_center,
-        [Arm("W", "link", ring_west), Arm("N", "o:n", arm()), Arm("S", "o:s", arm()), Arm("E", "h:b", pre_merge)],
+        [Arm("W", ring_west, entry="link:e", exit="link:w"), outer_arm("N", "o:n", arm()),
+         outer_arm("S", "o:s", arm()), Arm("E", pre_merge, entry="h:wb", exit="h:b")],
         radius=ring_radius, entry_radius=entry_radius, speed_limit=limit, ring_speed_limit=0.7 * limit,
     )
     merge, post = float(rng.uniform(60.0, 100.0)), float(rng.uniform(60.0, 100.0))
@@ -144,7 +153,7 @@ def hard_layout(rng: np.random.Generator) -> Layout:
     add_straight_road(net, "h:b", "h:c", merge_start, merge, lanes=2, speed_limit=limit)
     add_straight_road(net, "h:c", "h:d", merge_start.advance(merge), post, speed_limit=limit)
     westbound = Pose(merge_start.position + np.array([merge + post, -LANE_WIDTH]), np.pi)
-    add_straight_road(net, "h:w", "h:b", westbound, merge + post, speed_limit=limit)
+    add_straight_road(net, "h:w+", "h:wb", westbound, merge + post, speed_limit=limit)
     # the ramp: a straight climbing at ramp_angle, then a right-hand arc into lane 1 of the merge road
     ramp_angle = float(np.deg2rad(rng.uniform(10.0, 20.0)))
     ramp_radius = float(rng.uniform(60.0, 100.0))
@@ -155,13 +164,13 @@ def hard_layout(rng: np.random.Generator) -> Layout:
     add_straight_road(net, "r:a", "r:b", arc_start.advance(-ramp_length), ramp_length, speed_limit=limit)
     net.add_lane("r:b", "h:b", tangent_lane(arc_start, ramp_end, speed_limit=limit))
     start_arm = str(rng.choice(["W", "S"]))
-    first = (f"t:{start_arm.lower()}", f"t:in{start_arm}")
+    first = (f"t:{start_arm.lower()}+", f"t:in{start_arm}")
     return Layout(
         network=net,
         ego_route=route_roads(net, first, "h:d"),
-        traffic_sources=[("t:w", "t:inW"), ("t:s", "t:inS"), ("o:n", "o:inN"), ("o:s", "o:inS"),
-                         ("r:a", "r:b"), ("h:w", "h:b")],
-        traffic_sinks=["t:w", "t:s", "o:n", "o:s", "h:d"],
+        traffic_sources=[("t:w+", "t:inW"), ("t:s+", "t:inS"), ("o:n+", "o:inN"), ("o:s+", "o:inS"),
+                         ("r:a", "r:b"), ("h:w+", "h:wb")],
+        traffic_sinks=["t:w-", "t:s-", "o:n-", "o:s-", "h:d"],
         give_way_roads=give_way | entries,
         junction_roads=interior | ring_interior,
         obstacles=[merge_start.advance(merge, LANE_WIDTH).position],

@@ -17,11 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from highway_env.road.lane import AbstractLane
+from highway_env import utils
+from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
 from highway_env.road.regulation import RegulatedRoad
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import Landmark
 
 
 @dataclass(frozen=True)
@@ -47,12 +49,16 @@ def _lane_candidates(network: RoadNetwork, lane_index: LaneIndex) -> list[tuple[
     return cache[key]
 
 
-def _lane_box(lane: AbstractLane) -> tuple[float, float, float, float]:
-    """An axis-aligned box holding every point that `lane.on_lane(point, margin=1)` accepts."""
-    reach = lane.width_at(0.0) / 2 + 1.0 + 1.0  # half width, search margin, sampling slack
-    s = np.linspace(-lane.VEHICLE_LENGTH, lane.length + lane.VEHICLE_LENGTH, max(8, int(lane.length / 2.0)))
-    points = np.array([lane.position(x, r) for x in s for r in (-reach, reach)])
-    return (*points.min(axis=0), *points.max(axis=0))
+def _local_coordinates(lane: AbstractLane, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`lane.local_coordinates` for many points at once (straight and circular lanes)."""
+    if isinstance(lane, CircularLane):
+        delta = points - lane.center
+        phi = np.arctan2(delta[:, 1], delta[:, 0])
+        phi = lane.start_phase + ((phi - lane.start_phase + np.pi) % (2 * np.pi) - np.pi)
+        radius = np.hypot(delta[:, 0], delta[:, 1])
+        return lane.direction * (phi - lane.start_phase) * lane.radius, lane.direction * (lane.radius - radius)
+    delta = points - lane.start
+    return delta @ lane.direction, delta @ lane.direction_lateral
 
 
 class LocalLaneLookup:
@@ -159,43 +165,71 @@ class SpatialRoad(Road):
         """Positions of all vehicles then all objects, recomputed when the scene changed."""
         key = (self.steps, len(self.vehicles), len(self.objects), id(self.vehicles[0]) if self.vehicles else 0)
         if key != self._cache_key:
-            self._positions = np.array([e.position for e in self._entities()]).reshape(-1, 2)
+            entities = self._entities()
+            self._positions = np.array([e.position for e in entities]).reshape(-1, 2)
+            self._index = {id(e): i for i, e in enumerate(entities)}
+            self._searchable = np.array([not isinstance(e, Landmark) for e in entities], dtype=bool)
             self._cache_key = key
         return self._positions
 
-    def _search_boxes(self, lane_index: LaneIndex) -> np.ndarray:
-        """Bounding boxes (x0, y0, x1, y1) of every lane highway-env's neighbour search may look at.
-
-        That search looks at the lane and, with connected lanes on, at lanes of the roads before and
-        after it; a vehicle it can match lies inside one of these boxes, so the filter is exact.
-        """
-        cache = self.network.__dict__.setdefault("_mtsafe_boxes", {})
-        if lane_index not in cache:
+    def _search_lanes(self, lane_index: LaneIndex) -> list[tuple[AbstractLane, float]]:
+        """The lanes highway-env's neighbour search tests, in its order, with their offsets."""
+        cache = self.network.__dict__.setdefault("_mtsafe_search", {})
+        key = (lane_index, self.neighbour_vehicles_connected_lanes)
+        if key not in cache:
             _from, _to, _id = lane_index
             graph = self.network.graph
-            lanes = [graph[_from][_to][_id]]
-            connected = list(graph.get(_to, {}).values()) + [nexts[_from] for nexts in graph.values() if _from in nexts]
-            lanes += [road[_id] if _id < len(road) else road[0] for road in connected if road]
-            cache[lane_index] = np.array([_lane_box(lane) for lane in lanes])
-        return cache[lane_index]
+            lane = graph[_from][_to][_id]
+            lanes = [(lane, 0.0)]
+            if self.neighbour_vehicles_connected_lanes:
+                for road in graph.get(_to, {}).values():
+                    if road:
+                        lanes.append((road[_id] if _id < len(road) else road[0], lane.length))
+                for nexts in graph.values():
+                    road = nexts.get(_from)
+                    if road:
+                        previous = road[_id] if _id < len(road) else road[0]
+                        lanes.append((previous, -previous.length))
+            cache[key] = lanes
+        return cache[key]
 
     def neighbour_vehicles(self, vehicle, lane_index: LaneIndex = None):
-        """highway-env's search, run over the entities that can lie on the searched lanes."""
+        """highway-env's `Road.neighbour_vehicles`, vectorised over the other objects.
+
+        Same rule: the lane and (with connected lanes on) the roads after and before it are searched
+        in order, an object belongs to the first of them whose `on_lane(margin=1)` accepts it, and the
+        nearest one at or ahead of the vehicle's longitudinal position is the front, the nearest one
+        behind it the rear. Lanes other than straight or circular fall back to highway-env's loop.
+        """
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, None
-        entities = self._entities()
-        p, boxes = self.positions(), self._search_boxes(lane_index)
-        near = ((p[:, None, 0] >= boxes[None, :, 0]) & (p[:, None, 1] >= boxes[None, :, 1])
-                & (p[:, None, 0] <= boxes[None, :, 2]) & (p[:, None, 1] <= boxes[None, :, 3])).any(axis=1)
-        n = len(self.vehicles)
-        all_vehicles, all_objects = self.vehicles, self.objects
-        self.vehicles = [e for e, keep in zip(entities[:n], near[:n], strict=True) if keep]
-        self.objects = [e for e, keep in zip(entities[n:], near[n:], strict=True) if keep]
-        try:
+        lanes = self._search_lanes(lane_index)
+        if not all(type(lane) in (StraightLane, CircularLane) for lane, _ in lanes):
             return super().neighbour_vehicles(vehicle, lane_index)
-        finally:
-            self.vehicles, self.objects = all_vehicles, all_objects
+        entities = self._entities()
+        positions = self.positions()
+        s_ego = lanes[0][0].local_coordinates(vehicle.position)[0]
+        candidates = self._searchable.copy()
+        own = self._index.get(id(vehicle))
+        if own is not None:
+            candidates[own] = False
+        longitudinal = np.full(len(entities), np.nan)
+        for lane, offset in lanes:
+            s_v, lat_v = _local_coordinates(lane, positions)
+            on = candidates & (np.abs(lat_v) <= lane.width / 2 + 1.0)
+            on &= (s_v >= -lane.VEHICLE_LENGTH) & (s_v < lane.length + lane.VEHICLE_LENGTH)
+            longitudinal[on] = s_v[on] + offset
+            candidates &= ~on
+        front = np.flatnonzero(longitudinal >= s_ego)
+        rear = np.flatnonzero(longitudinal < s_ego)
+        v_front = v_rear = None
+        if len(front):  # highway-env keeps the last of equal candidates in front, the first behind
+            nearest = longitudinal[front].min()
+            v_front = entities[front[longitudinal[front] == nearest][-1]]
+        if len(rear):
+            v_rear = entities[rear[np.argmax(longitudinal[rear])]]
+        return v_front, v_rear
 
     def close_pairs(self, reach: np.ndarray) -> list[tuple[int, int]]:
         """Index pairs (i < j) of vehicles closer than reach[i] + reach[j]."""
@@ -254,6 +288,22 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         else:
             self.steps += 1
             SpatialRoad.step(self, dt)
+
+    @staticmethod
+    def is_conflict_possible(v1, v2, horizon: int = 3, step: float = 0.25) -> bool:
+        """highway-env's check (predicted footprints 1.5 L x 0.9 W overlap within the horizon), with
+        the distance pre-check over all prediction times done at once."""
+        times = np.arange(step, horizon, step)
+        positions_1, headings_1 = v1.predict_trajectory_constant_speed(times)
+        positions_2, headings_2 = v2.predict_trajectory_constant_speed(times)
+        close = np.linalg.norm(np.asarray(positions_2) - np.asarray(positions_1), axis=1) <= v1.LENGTH
+        for k in np.flatnonzero(close):
+            if utils.rotated_rectangles_intersect(
+                (positions_1[k], 1.5 * v1.LENGTH, 0.9 * v1.WIDTH, headings_1[k]),
+                (positions_2[k], 1.5 * v2.LENGTH, 0.9 * v2.WIDTH, headings_2[k]),
+            ):
+                return True
+        return False
 
     def enforce_road_rules(self) -> None:
         """highway-env's rule, evaluated only for pairs that can meet within the horizon."""

@@ -1,4 +1,4 @@
 import os
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # headless pygame for render tests
+# pygame warns on every import without it; rendering itself is offscreen (render_mode="rgb_array").
 os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")

@@ -174,3 +174,21 @@ def test_truncation_at_the_horizon():
     flags = [env.step(np.array([-1.0, 0.0]))[2:4] for _ in range(4)]
     assert flags[-1] == (False, True)
     assert all(f == (False, False) for f in flags[:-1])
+
+
+@pytest.mark.parametrize("name", ["EasyDense", "MediumDense", "HardDense"])
+def test_vectorised_neighbour_search_matches_highway_env(name):
+    """Our numpy neighbour search must pick exactly the vehicles highway-env's loop picks."""
+    from highway_env.road.road import Road
+
+    env = gym.make(f"mtsafe_bench/{name}-v0")
+    env.reset(seed=4)
+    road = env.unwrapped.road
+    checked = 0
+    for _ in range(15):
+        env.step(np.array([0.4, 0.0]))
+        for v in road.vehicles:
+            for lane_index in [v.lane_index, *road.network.side_lanes(v.lane_index)]:
+                assert road.neighbour_vehicles(v, lane_index) == Road.neighbour_vehicles(road, v, lane_index)
+                checked += 1
+    assert checked > 100
