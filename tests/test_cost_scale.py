@@ -3,7 +3,8 @@ driver stays under 20 and the aggressive one exceeds 30 (means over seeds, docs/
 
 To stay within the suite's time budget this runs three seeds on EasyDense and MediumDense (dense
 traffic is the hardest for both drivers), MediumSparse (where the aggressive driver's margin is
-smallest) and HardSparse (HardDense takes 90 s: its cautious episodes are 700 steps long). The table for all nine tasks over six seeds is in docs/performance.md
+smallest) and HardSparse (HardDense takes 90 s: its cautious episodes are 700 steps long). The
+table for all nine tasks over six seeds is in docs/performance.md
 (`mtsafe-bench drive --tasks all --episodes 6`)."""
 
 import gymnasium as gym
