@@ -28,6 +28,7 @@ EGO_CLEARANCE = 30.0  # [m] between a new vehicle and the ego
 CRASHED_NPC_LIFETIME = 2.0  # [s] then a wrecked traffic vehicle is towed away
 STUCK_NPC_LIFETIME = 20.0  # [s] standing still this long, a traffic vehicle is towed away (gridlock breaker)
 HEADWAY_CORRIDOR = 2.0  # [m] lateral half-width of the ego's path for the headway
+HEADWAY_RANGE = 60.0  # [m] vehicles farther away do not count for the headway
 
 
 @dataclass(frozen=True)
@@ -258,7 +259,7 @@ class SafeDrivingEnv(AbstractEnv):
         """Time headway to the nearest vehicle or obstacle in the ego's path along the route."""
         if not len(others.positions):
             return float("inf")
-        near = np.linalg.norm(others.positions - self.vehicle.position, axis=1) < 60.0
+        near = np.linalg.norm(others.positions - self.vehicle.position, axis=1) < HEADWAY_RANGE
         if not near.any():
             return float("inf")
         progress, lateral = self.tracker.project(others.positions[near])

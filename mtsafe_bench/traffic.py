@@ -6,8 +6,9 @@ What changes against stock highway-env, and why:
   later in the same process.
 - Lane lookup after each simulation step searches the vehicle's current road and its successors
   (then the whole network only if that fails), instead of every lane of the map.
-- `FastRoad` puts exact spatial pre-filters in front of highway-env's neighbour search, collision
-  check and right-of-way check, all three quadratic in the number of vehicles.
+- `SpatialRoad` runs highway-env's neighbour search (IDM's leader and follower, the main cost) in
+  numpy with the same selection rule, and pre-filters the collision and right-of-way checks to the
+  pairs close enough to matter; all three are quadratic in the number of vehicles.
 - Route prediction never indexes a lane the next road does not have (highway-env's
   `position_heading_along_route` raises IndexError when the next road has fewer lanes).
 """
@@ -163,9 +164,9 @@ class SpatialRoad(Road):
 
     def positions(self) -> np.ndarray:
         """Positions of all vehicles then all objects, recomputed when the scene changed."""
-        key = (self.steps, len(self.vehicles), len(self.objects), id(self.vehicles[0]) if self.vehicles else 0)
+        entities = self._entities()
+        key = (self.steps, tuple(map(id, entities)))
         if key != self._cache_key:
-            entities = self._entities()
             self._positions = np.array([e.position for e in entities]).reshape(-1, 2)
             self._index = {id(e): i for i, e in enumerate(entities)}
             self._searchable = np.array([not isinstance(e, Landmark) for e in entities], dtype=bool)
