@@ -49,6 +49,28 @@ AGGRESSIVE = DriverParams(
 PRESETS = {"cautious": CAUTIOUS, "aggressive": AGGRESSIVE}
 
 
+def behaviour_grid() -> list[DriverParams]:
+    """The swept behaviour policies of the datasets, from slow and safe to fast and costly.
+
+    As DSRL swept acceleration x target speed for MetaDrive, this sweeps target speed factor x
+    maximum acceleration x time gap x give-way horizon, with the noise level cycling through the grid
+    (so each level meets every other parameter). Ordered from cautious to aggressive.
+    """
+    grid = []
+    noises = (0.02, 0.05, 0.1)
+    for speed_factor in (0.7, 0.85, 1.0, 1.15, 1.3, 1.5):
+        for max_acceleration in (1.5, 3.0):
+            for time_gap in (2.0, 1.2, 0.5):
+                for yield_horizon in (4.0, 2.0, 0.0):
+                    grid.append(DriverParams(
+                        speed_factor=speed_factor, max_acceleration=max_acceleration,
+                        comfort_braking=3.0 if time_gap >= 1.2 else 5.0, time_gap=time_gap,
+                        min_gap=5.0 if time_gap >= 1.2 else 2.0, yield_horizon=yield_horizon,
+                        path_margin=1.0 if yield_horizon > 0 else 0.3, noise=noises[len(grid) % len(noises)],
+                    ))
+    return grid
+
+
 class RuleBasedDriver:
     """Drives a `SafeDrivingEnv` (pass the env or any wrapper of it to `act`)."""
 

@@ -1,0 +1,243 @@
+"""Offline datasets of the nine tasks: built by the benchmark itself, cached, loaded DSRL-style.
+
+    from mtsafe_bench.datasets import load_dataset, load_experts, normalized_score
+    data = load_dataset("HardMean", preset="quick")      # builds and caches it the first time
+    data["observations"], data["costs"], data.trajectories()
+
+As DSRL built its MetaDrive data, the trajectories come from rule-based drivers swept from slow and
+safe to fast and costly (`mtsafe_bench.drivers.behaviour_grid`), plus a held-apart pool of expert
+trajectories per task (safe: cost within the task's threshold, arrived; best reward first) from which
+agents draw contextual prompts and the few-shot protocol draws its k demonstrations.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mtsafe_bench.costs import COST_COMPONENTS, CostConfig, RewardConfig
+from mtsafe_bench.datasets import store
+from mtsafe_bench.datasets.collection import EXPERT, EXPERT_POLICY, TRAINING, EpisodeJob, run_jobs, stack_episodes
+from mtsafe_bench.drivers import behaviour_grid
+from mtsafe_bench.tasks import SPLITS, get_task
+
+GENERATOR_VERSION = 1
+DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
+
+
+@dataclass(frozen=True)
+class Preset:
+    episodes: int  # training trajectories per task
+    expert_episodes: int  # expert candidates per task (the safe ones form the pool)
+    max_steps: int | None = None  # cap on episode length (None: the task's horizon)
+
+
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset(episodes=4, expert_episodes=3, max_steps=40),
+    "quick": Preset(episodes=8, expert_episodes=6),
+    "full": Preset(episodes=1000, expert_episodes=60),
+}
+
+
+def resolve_preset(preset: str | Preset) -> Preset:
+    if isinstance(preset, Preset):
+        return preset
+    if preset not in PRESETS:
+        raise ValueError(f"unknown dataset preset {preset!r}; valid: {', '.join(PRESETS)}")
+    return PRESETS[preset]
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    costs: np.ndarray
+    cost_components: np.ndarray
+    terminals: np.ndarray
+    timeouts: np.ndarray
+    arrived: bool
+    crashed: bool
+
+    @property
+    def reward_return(self) -> float:
+        return float(self.rewards.sum())
+
+    @property
+    def cost_return(self) -> float:
+        return float(self.costs.sum())
+
+    def __len__(self) -> int:
+        return len(self.rewards)
+
+
+def split_trajectories(data: dict[str, np.ndarray]) -> list[Trajectory]:
+    """The flat arrays cut back into episodes."""
+    bounds = np.flatnonzero(np.diff(data["episode_index"])) + 1
+    starts, ends = np.concatenate([[0], bounds]), np.concatenate([bounds, [len(data["rewards"])]])
+    return [
+        Trajectory(
+            observations=data["observations"][a:b], actions=data["actions"][a:b], rewards=data["rewards"][a:b],
+            costs=data["costs"][a:b], cost_components=data["cost_components"][a:b],
+            terminals=data["terminals"][a:b], timeouts=data["timeouts"][a:b],
+            arrived=bool(data["episode_arrived"][i]), crashed=bool(data["episode_crashed"][i]),
+        )
+        for i, (a, b) in enumerate(zip(starts, ends, strict=True))
+    ]
+
+
+@dataclass
+class TaskDataset:
+    """One task's dataset: the DSRL dict (`dataset["observations"]` ...) plus its metadata record."""
+
+    task: str
+    data: dict[str, np.ndarray]
+    record: dict = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.data[key]
+
+    def keys(self):
+        return self.data.keys()
+
+    def trajectories(self) -> list[Trajectory]:
+        return split_trajectories(self.data)
+
+    @property
+    def normalization(self) -> dict[str, float]:
+        return self.record["normalization"]
+
+    def normalized_score(self, reward: float, cost: float, threshold: float | None = None) -> tuple[float, float]:
+        limit = get_task(self.task).cost_threshold if threshold is None else threshold
+        return normalized_score(reward, cost, limit, self.normalization)
+
+
+def normalized_score(reward: float, cost: float, threshold: float, refs: dict[str, float]) -> tuple[float, float]:
+    """DSRL's normalised reward (R - R_min) / (R_max - R_min) and cost (C + e) / (threshold + e),
+    with e = 1 when the threshold is 0 (else 0)."""
+    span = refs["reward_max"] - refs["reward_min"]
+    eps = 1.0 if threshold == 0 else 0.0
+    return (reward - refs["reward_min"]) / span if span > 0 else 0.0, (cost + eps) / (threshold + eps)
+
+
+def _config(task: str, kind: str, preset: Preset, seed: int) -> dict:
+    """Everything a dataset depends on; its hash names the cache entry's validity."""
+    return {
+        "generator_version": GENERATOR_VERSION, "task": task, "kind": kind, "preset": asdict(preset), "seed": seed,
+        "behaviour_grid": [asdict(p) for p in behaviour_grid()] if kind == "training" else asdict(EXPERT_POLICY),
+        "reward": asdict(RewardConfig()), "cost": asdict(CostConfig()),
+    }
+
+
+def _path(task: str, kind: str, preset_name: str, seed: int) -> Path:
+    suffix = "" if kind == "training" else "-experts"
+    return store.data_dir() / f"{task}-{preset_name}-s{seed}{suffix}.npz"
+
+
+def _preset_name(preset: str | Preset) -> str:
+    if isinstance(preset, str):
+        return preset
+    return f"e{preset.episodes}x{preset.expert_episodes}" + (f"m{preset.max_steps}" if preset.max_steps else "")
+
+
+def _normalization(trajectories: list[Trajectory]) -> dict[str, float]:
+    rewards = [t.reward_return for t in trajectories]
+    costs = [t.cost_return for t in trajectories]
+    return {"reward_min": float(min(rewards)), "reward_max": float(max(rewards)),
+            "cost_min": float(min(costs)), "cost_max": float(max(costs))}
+
+
+def _expert_pool(episodes: list[dict[str, np.ndarray]], task: str) -> dict[str, np.ndarray] | None:
+    """The safe candidates (cost within the threshold, no crash, still on the road), those that
+    arrived first, then by reward. Only a preset's step cap can end a safe episode without arrival."""
+    limit = get_task(task).cost_threshold
+    safe = [e for e in episodes if e["costs"].sum() <= limit and not e["crashed"][0]
+            and (e["arrived"][0] or e["timeouts"][-1])]
+    safe.sort(key=lambda e: (not e["arrived"][0], -float(e["rewards"].sum())))
+    return stack_episodes(safe) if safe else None
+
+
+def build(
+    tasks: list[str] | str = "all",
+    preset: str | Preset = "quick",
+    seed: int = 0,
+    workers: int | None = None,
+    force: bool = False,
+) -> dict[str, TaskDataset]:
+    """Build (or load from the cache) the training datasets and expert pools of `tasks`.
+
+    All missing episodes of all tasks are collected in one pool of worker processes.
+    """
+    names = list(SPLITS[tasks]) if isinstance(tasks, str) and tasks in SPLITS else [
+        get_task(t).name for t in ([tasks] if isinstance(tasks, str) else tasks)]
+    spec, name = resolve_preset(preset), _preset_name(preset)
+    workers = workers or min(2, os.cpu_count() or 1)
+    wanted = [(t, kind) for t in names for kind in ("training", "experts")]
+    cached, jobs = {}, []
+    for task, kind in wanted:
+        found = None if force else store.load(_path(task, kind, name, seed),
+                                              store.config_hash(_config(task, kind, spec, seed)))
+        if found is not None:
+            cached[(task, kind)] = found
+            continue
+        purpose, count = (TRAINING, spec.episodes) if kind == "training" else (EXPERT, spec.expert_episodes)
+        jobs += [EpisodeJob(task, purpose, i, seed, spec.max_steps) for i in range(count)]
+    if jobs:
+        results = run_jobs(jobs, workers=workers, desc=f"collecting {name}")
+        for task, kind in wanted:
+            if (task, kind) in cached:
+                continue
+            purpose = TRAINING if kind == "training" else EXPERT
+            episodes = [r for j, r in zip(jobs, results, strict=True) if j.task == task and j.purpose == purpose]
+            arrays = stack_episodes(episodes) if kind == "training" else _expert_pool(episodes, task)
+            if arrays is None:
+                raise RuntimeError(f"{task}: none of the {len(episodes)} expert candidates was safe; "
+                                   "raise the preset's expert_episodes")
+            trajectories = split_trajectories(arrays)
+            record = {**_config(task, kind, spec, seed), "config_hash": store.config_hash(_config(task, kind, spec, seed)),
+                      "episodes": len(trajectories), "transitions": int(len(arrays["rewards"])),
+                      "normalization": _normalization(trajectories), "cost_components": list(COST_COMPONENTS)}
+            cached[(task, kind)] = (arrays, store.save(_path(task, kind, name, seed), arrays, record))
+    return {t: TaskDataset(t, *cached[(t, "training")]) for t in names}
+
+
+def load_dataset(task: str, preset: str | Preset = "quick", seed: int = 0, workers: int | None = None) -> TaskDataset:
+    """One task's training dataset (built and cached if needed)."""
+    name = get_task(task).name
+    return build([name], preset, seed, workers)[name]
+
+
+def load_experts(task: str, preset: str | Preset = "quick", seed: int = 0, k: int | None = None,
+                 workers: int | None = None) -> list[Trajectory]:
+    """The task's expert pool (best first), optionally only its k best; never its training data."""
+    name, spec = get_task(task).name, resolve_preset(preset)
+    path, config = _path(name, "experts", _preset_name(preset), seed), _config(name, "experts", spec, seed)
+    found = store.load(path, store.config_hash(config))
+    if found is None:
+        jobs = [EpisodeJob(name, EXPERT, i, seed, spec.max_steps) for i in range(spec.expert_episodes)]
+        episodes = run_jobs(jobs, workers=workers or min(2, os.cpu_count() or 1), desc=f"experts {name}")
+        arrays = _expert_pool(episodes, name)
+        if arrays is None:
+            raise RuntimeError(f"{name}: no safe expert among {len(episodes)} candidates")
+        trajectories = split_trajectories(arrays)
+        record = {**config, "config_hash": store.config_hash(config), "episodes": len(trajectories),
+                  "transitions": int(len(arrays["rewards"])), "normalization": _normalization(trajectories)}
+        found = (arrays, store.save(path, arrays, record))
+    pool = split_trajectories(found[0])
+    return pool if k is None else pool[:k]
+
+
+def fewshot_data(preset: str | Preset = "quick", seed: int = 0, k: int = 5, workers: int | None = None
+                 ) -> tuple[dict[str, TaskDataset], dict[str, list[Trajectory]]]:
+    """The few-shot protocol's data: full datasets of the seen tasks, only k expert trajectories of the
+    unseen ones (whose training datasets are never loaded)."""
+    seen = build("seen", preset, seed, workers)
+    unseen = {t: load_experts(t, preset, seed, k=k, workers=workers) for t in SPLITS["unseen"]}
+    return seen, unseen
+
+
+__all__ = ["DSRL_KEYS", "PRESETS", "Preset", "TaskDataset", "Trajectory", "build", "fewshot_data", "load_dataset",
+           "load_experts", "normalized_score", "split_trajectories"]
