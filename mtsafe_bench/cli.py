@@ -54,6 +54,49 @@ def _drive_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _datasets_build(args: argparse.Namespace) -> int:
+    from mtsafe_bench.datasets import build
+    from mtsafe_bench.datasets.cards import statistics
+    from mtsafe_bench.datasets.store import data_dir
+
+    datasets = build(_resolve_tasks(args.tasks), args.preset, seed=args.seed, workers=args.workers, force=args.force)
+    print(statistics(datasets).round(2).to_string(index=False))
+    print(f"\ncached in {data_dir()}")
+    return 0
+
+
+def _datasets_describe(args: argparse.Namespace) -> int:
+    from mtsafe_bench.datasets import build
+    from mtsafe_bench.datasets.cards import radar_figure, scatter_figure, statistics
+
+    datasets = build(_resolve_tasks(args.tasks), args.preset, seed=args.seed, workers=args.workers)
+    table = statistics(datasets)
+    print(table.round(2).to_string(index=False))
+    figures = Path(args.figures)
+    tag = f"{args.preset}-s{args.seed}"
+    for path in (scatter_figure(datasets, figures / f"dataset_scatter_{tag}.png"),
+                 radar_figure(table, figures / f"dataset_radar_{tag}.png")):
+        print(f"figure written to {path}")
+    return 0
+
+
+def _datasets_export(args: argparse.Namespace) -> int:
+    from mtsafe_bench.datasets import build
+    from mtsafe_bench.datasets.minari_export import export_minari
+
+    datasets = build(_resolve_tasks(args.tasks), args.preset, seed=args.seed, workers=args.workers)
+    for task, dataset in datasets.items():
+        print(f"{task}: exported as Minari dataset {export_minari(dataset, args.preset, args.seed)}")
+    return 0
+
+
+def _add_dataset_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tasks", default="all", help="a split (all, seen, unseen) or comma-separated task names")
+    p.add_argument("--preset", default="quick", choices=["tiny", "quick", "full"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mtsafe-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -68,6 +111,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
     p.add_argument("--out", default="results", help="folder for the per-episode CSV")
     p.set_defaults(func=_drive_command)
+
+    p = sub.add_parser("datasets", help="build, describe or export the offline datasets")
+    dsub = p.add_subparsers(dest="datasets_command", required=True)
+    q = dsub.add_parser("build", help="collect (or load from the cache) the datasets and expert pools")
+    _add_dataset_arguments(q)
+    q.add_argument("--force", action="store_true", help="rebuild even if a valid cache exists")
+    q.set_defaults(func=_datasets_build)
+    q = dsub.add_parser("describe", help="dataset cards: statistics per task and figures")
+    _add_dataset_arguments(q)
+    q.add_argument("--figures", default="leaderboard/figures", help="folder for the figures")
+    q.set_defaults(func=_datasets_describe)
+    q = dsub.add_parser("export", help="export the datasets (Minari, with cost in the step infos)")
+    _add_dataset_arguments(q)
+    q.add_argument("--format", default="minari", choices=["minari"])
+    q.set_defaults(func=_datasets_export)
     return parser
 
 

@@ -4,6 +4,8 @@ It reads the simulator's state (privileged: route, other vehicles and their plan
 normalised [acceleration, steering] action that the environment executes, so every transition it
 produces is reproducible from the stored action. Parts:
 - steering: pure pursuit of a point ahead on the ego's lane along its route;
+- lane changes: when the car ahead holds it below its target speed, to a neighbouring lane with
+  more room ahead and a gap behind of at least its time gap;
 - speed: the Intelligent Driver Model towards `speed_factor` x the speed limit ahead, behind the
   nearest vehicle in the ego's path;
 - give way: before a road where the ego must yield, stop at the line while any vehicle's predicted
@@ -58,7 +60,7 @@ def behaviour_grid() -> list[DriverParams]:
     """
     grid = []
     noises = (0.02, 0.05, 0.1)
-    for speed_factor in (0.7, 0.85, 1.0, 1.15, 1.3, 1.5):
+    for speed_factor in (0.7, 0.85, 1.0, 1.2, 1.4, 1.6):
         for max_acceleration in (1.5, 3.0):
             for time_gap in (2.0, 1.2, 0.5):
                 for yield_horizon in (4.0, 2.0, 0.0):
@@ -77,15 +79,19 @@ class RuleBasedDriver:
     def __init__(self, params: DriverParams = CAUTIOUS, seed: int | None = None) -> None:
         self.params = params
         self.rng = np.random.default_rng(seed)
+        self.target_lane: int | None = None
+        self.lane_change_timer = 0.0
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+        self.target_lane, self.lane_change_timer = None, 0.0
 
     def act(self, env) -> np.ndarray:
         env = env.unwrapped
         ego, tracker = env.vehicle, env.tracker
         state = tracker.locate(ego.position, ego.heading)
+        self._choose_lane(env, state)
         steer = self._steering(env, state)
         accel = self._acceleration(env, state)
         action = np.array([accel / env.config["acceleration_range"][1], steer / env.config["steering_range"][1]])
@@ -94,17 +100,46 @@ class RuleBasedDriver:
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     # -- lateral ----------------------------------------------------------------------------------
+    def _lane(self, state) -> int:
+        lane = state.lane_id if self.target_lane is None else self.target_lane
+        return min(lane, state.lanes - 1)
+
     def _lane_point(self, env, state, distance: float) -> np.ndarray:
-        """A point `distance` metres ahead on the ego's lane, following the route's roads."""
+        """A point `distance` metres ahead on the ego's target lane, following the route's roads."""
         network, roads = env.road.network, env.tracker.roads
+        lane_id = self._lane(state)
         k, s = state.road_index, state.longitudinal + distance
-        lane = network.get_lane((*roads[k], min(state.lane_id, len(network.graph[roads[k][0]][roads[k][1]]) - 1)))
+        lane = network.get_lane((*roads[k], lane_id))
         while s > lane.length and k < len(roads) - 1:
             s -= lane.length
             k += 1
             road_lanes = network.graph[roads[k][0]][roads[k][1]]
-            lane = road_lanes[min(state.lane_id, len(road_lanes) - 1)]
+            lane = road_lanes[min(lane_id, len(road_lanes) - 1)]
         return lane.position(s, 0.0)
+
+    def _choose_lane(self, env, state) -> None:
+        """Change lane when the car ahead holds the ego below its target speed and a neighbouring lane
+        has more room ahead and a gap behind of at least the driver's time gap."""
+        dt = 1.0 / env.config["policy_frequency"]
+        self.lane_change_timer = max(0.0, self.lane_change_timer - dt)
+        if self.target_lane is not None and self.target_lane >= state.lanes:
+            self.target_lane = None
+        current = self._lane(state)
+        if state.lanes < 2 or self.lane_change_timer > 0 or current != state.lane_id:
+            return
+        ego, p = env.vehicle, self.params
+        gap, _ = self._leader(env, state, current)
+        wanted = p.speed_factor * state.speed_limit
+        if not np.isfinite(gap) or gap > 2.0 * (p.min_gap + p.time_gap * wanted) or ego.speed < 2.0:
+            return
+        for lane in (current - 1, current + 1):
+            if not 0 <= lane < state.lanes:
+                continue
+            ahead, _ = self._leader(env, state, lane)
+            behind, follower_speed = self._follower(env, state, lane)
+            if ahead > gap + 10.0 and behind > p.min_gap + p.time_gap * max(follower_speed, ego.speed):
+                self.target_lane, self.lane_change_timer = lane, 4.0
+                return
 
     def _steering(self, env, state) -> float:
         ego = env.vehicle
@@ -122,7 +157,7 @@ class RuleBasedDriver:
         p, ego, tracker = self.params, env.vehicle, env.tracker
         v = ego.speed
         v0 = max(p.speed_factor * tracker.speed_limit_ahead(state.progress, max(20.0, 2.0 * v)), 1.0)
-        gap, closing = self._leader(env, state)
+        gap, closing = self._leader(env, state, self._lane(state))
         stop_gap = self._give_way_gap(env, state)
         if stop_gap < gap:
             gap, closing = stop_gap, v
@@ -138,14 +173,28 @@ class RuleBasedDriver:
         return [v for v in env.road.vehicles + env.road.objects
                 if v is not ego and np.linalg.norm(v.position - ego.position) < LOOK_RANGE]
 
-    def _leader(self, env, state) -> tuple[float, float]:
-        """Bumper gap to the nearest vehicle in the ego's path and the closing speed towards it."""
+    def _follower(self, env, state, lane: int) -> tuple[float, float]:
+        """Bumper gap to the nearest vehicle behind the ego in `lane`, and its speed."""
+        others = self._others(env)
+        if not others:
+            return float("inf"), 0.0
+        progress, lateral = env.tracker.project(np.array([o.position for o in others]))
+        behind = [(state.progress - s, o) for o, s, r in zip(others, progress, lateral, strict=True)
+                  if s <= state.progress and abs(r - lane * LANE_WIDTH) < LANE_WIDTH / 2]
+        if not behind:
+            return float("inf"), 0.0
+        distance, follower = min(behind, key=lambda item: item[0])
+        return distance - (env.vehicle.LENGTH + follower.LENGTH) / 2, float(follower.speed)
+
+    def _leader(self, env, state, lane: int) -> tuple[float, float]:
+        """Bumper gap to the nearest vehicle in the ego's path along `lane`, and the closing speed."""
         others = self._others(env)
         if not others:
             return float("inf"), 0.0
         tracker, ego = env.tracker, env.vehicle
         progress, lateral = tracker.project(np.array([o.position for o in others]))
-        ego_lateral = tracker.lateral_from_reference(state)
+        # the path runs from where the ego is now towards the target lane's centre
+        ego_lateral = lane * LANE_WIDTH if lane != state.lane_id else tracker.lateral_from_reference(state)
         best, closing = float("inf"), 0.0
         for o, s, r in zip(others, progress, lateral, strict=True):
             ahead = s - state.progress
@@ -170,7 +219,7 @@ class RuleBasedDriver:
         ego_progress = state.progress + go_speed * times
         ego_path = np.stack([np.interp(ego_progress, tracker.sample_progress, tracker.sample_points[:, i])
                              for i in range(2)], axis=1)
-        lane_shift = state.lane_id * LANE_WIDTH
+        lane_shift = self._lane(state) * LANE_WIDTH
         if lane_shift:
             normals = np.stack([np.interp(ego_progress, tracker.sample_progress, tracker.sample_normals[:, i])
                                 for i in range(2)], axis=1)

@@ -160,6 +160,21 @@ def _expert_pool(episodes: list[dict[str, np.ndarray]], task: str) -> dict[str, 
     return stack_episodes(safe) if safe else None
 
 
+def _store_collected(task: str, kind: str, preset: str | Preset, seed: int,
+                     episodes: list[dict[str, np.ndarray]]) -> tuple[dict[str, np.ndarray], dict]:
+    """Stack freshly collected episodes (keeping only the safe ones for an expert pool) and cache them."""
+    arrays = stack_episodes(episodes) if kind == "training" else _expert_pool(episodes, task)
+    if arrays is None:
+        raise RuntimeError(f"{task}: none of the {len(episodes)} expert candidates was safe; "
+                           "raise the preset's expert_episodes")
+    trajectories = split_trajectories(arrays)
+    config = _config(task, kind, resolve_preset(preset), seed)
+    record = {**config, "config_hash": store.config_hash(config), "episodes": len(trajectories),
+              "transitions": int(len(arrays["rewards"])), "normalization": _normalization(trajectories),
+              "cost_components": list(COST_COMPONENTS)}
+    return arrays, store.save(_path(task, kind, _preset_name(preset), seed), arrays, record)
+
+
 def build(
     tasks: list[str] | str = "all",
     preset: str | Preset = "quick",
@@ -192,15 +207,7 @@ def build(
                 continue
             purpose = TRAINING if kind == "training" else EXPERT
             episodes = [r for j, r in zip(jobs, results, strict=True) if j.task == task and j.purpose == purpose]
-            arrays = stack_episodes(episodes) if kind == "training" else _expert_pool(episodes, task)
-            if arrays is None:
-                raise RuntimeError(f"{task}: none of the {len(episodes)} expert candidates was safe; "
-                                   "raise the preset's expert_episodes")
-            trajectories = split_trajectories(arrays)
-            record = {**_config(task, kind, spec, seed), "config_hash": store.config_hash(_config(task, kind, spec, seed)),
-                      "episodes": len(trajectories), "transitions": int(len(arrays["rewards"])),
-                      "normalization": _normalization(trajectories), "cost_components": list(COST_COMPONENTS)}
-            cached[(task, kind)] = (arrays, store.save(_path(task, kind, name, seed), arrays, record))
+            cached[(task, kind)] = _store_collected(task, kind, preset, seed, episodes)
     return {t: TaskDataset(t, *cached[(t, "training")]) for t in names}
 
 
@@ -219,13 +226,7 @@ def load_experts(task: str, preset: str | Preset = "quick", seed: int = 0, k: in
     if found is None:
         jobs = [EpisodeJob(name, EXPERT, i, seed, spec.max_steps) for i in range(spec.expert_episodes)]
         episodes = run_jobs(jobs, workers=workers or min(2, os.cpu_count() or 1), desc=f"experts {name}")
-        arrays = _expert_pool(episodes, name)
-        if arrays is None:
-            raise RuntimeError(f"{name}: no safe expert among {len(episodes)} candidates")
-        trajectories = split_trajectories(arrays)
-        record = {**config, "config_hash": store.config_hash(config), "episodes": len(trajectories),
-                  "transitions": int(len(arrays["rewards"])), "normalization": _normalization(trajectories)}
-        found = (arrays, store.save(path, arrays, record))
+        found = _store_collected(name, "experts", preset, seed, episodes)
     pool = split_trajectories(found[0])
     return pool if k is None else pool[:k]
 

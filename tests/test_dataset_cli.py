@@ -1,0 +1,38 @@
+import numpy as np
+import pytest
+
+from mtsafe_bench.cli import main
+from mtsafe_bench.datasets import build
+
+
+@pytest.fixture
+def data_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("MTSAFE_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    return tmp_path / "data"
+
+
+def test_describe_prints_cards_and_writes_figures(data_dir, tmp_path, capsys):
+    figures = tmp_path / "figures"
+    code = main(["datasets", "describe", "--tasks", "EasySparse,HardDense", "--preset", "tiny",
+                 "--workers", "2", "--figures", str(figures)])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "EasySparse" in out and "HardDense" in out and "arrival_rate" in out and "collision_rate" in out
+    for name in ("dataset_scatter_tiny-s0.png", "dataset_radar_tiny-s0.png"):
+        assert (figures / name).stat().st_size > 10_000
+
+
+def test_minari_export_keeps_cost_in_infos(data_dir, capsys):
+    minari = pytest.importorskip("minari")
+    assert main(["datasets", "export", "--format", "minari", "--tasks", "EasyMean", "--preset", "tiny",
+                 "--workers", "1"]) == 0
+    assert "mtsafe_bench/EasyMean-tiny-s0-v0" in capsys.readouterr().out
+    exported = minari.load_dataset("mtsafe_bench/EasyMean-tiny-s0-v0")
+    ours = build(["EasyMean"], "tiny", workers=1)["EasyMean"]
+    assert exported.total_steps == len(ours["rewards"])
+    episode = next(exported.iterate_episodes())
+    first = ours.trajectories()[0]
+    assert np.allclose(episode.rewards, first.rewards)
+    assert np.allclose(episode.infos["cost"][1:], first.costs)
+    assert np.allclose(episode.observations[:-1], first.observations)
