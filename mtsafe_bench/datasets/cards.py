@@ -50,7 +50,7 @@ def scatter_figure(datasets: dict[str, TaskDataset], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(SCENARIOS), len(DENSITIES), figsize=(12, 10), squeeze=False)
+    fig, axes = plt.subplots(len(SCENARIOS), len(DENSITIES), figsize=(12, 10), squeeze=False, constrained_layout=True)
     for ax in axes.ravel():
         ax.set_visible(False)
     for task, d in datasets.items():

@@ -75,14 +75,29 @@ def run_job(job: EpisodeJob) -> dict[str, np.ndarray]:
     return out
 
 
+def expected_length(job: EpisodeJob) -> float:
+    """A rough guess of an episode's cost, to start the long ones first (measured: Hard and
+    Medium episodes are 3-6x longer than Easy ones, cautious ones longer than fast ones)."""
+    scenario = {"easy": 1.0, "medium": 3.0, "hard": 5.0}[get_task(job.task).scenario]
+    return scenario / max(job.policy().speed_factor, 0.1)
+
+
 def run_jobs(jobs: list[EpisodeJob], workers: int = 1, desc: str = "collecting") -> list[dict[str, np.ndarray]]:
-    """Run episode jobs in `workers` processes with a progress bar; results in job order."""
+    """Run episode jobs in `workers` processes with a progress bar; results in job order.
+
+    With several workers the longest-looking jobs start first, so no worker is left with a long
+    episode at the end while the others idle."""
     from tqdm import tqdm
 
     if workers <= 1 or len(jobs) <= 1:
         return [run_job(job) for job in tqdm(jobs, desc=desc, unit="episode")]
+    order = sorted(range(len(jobs)), key=lambda i: -expected_length(jobs[i]))
+    results: list[dict[str, np.ndarray] | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(tqdm(pool.map(run_job, jobs, chunksize=1), total=len(jobs), desc=desc, unit="episode"))
+        done = pool.map(run_job, [jobs[i] for i in order], chunksize=1)
+        for i, result in zip(order, tqdm(done, total=len(jobs), desc=desc, unit="episode"), strict=True):
+            results[i] = result
+    return results
 
 
 def stack_episodes(episodes: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
