@@ -72,10 +72,14 @@ def _datasets_describe(args: argparse.Namespace) -> int:
     datasets = build(_resolve_tasks(args.tasks), args.preset, seed=args.seed, workers=args.workers)
     table = statistics(datasets)
     print(table.round(2).to_string(index=False))
-    figures = Path(args.figures)
-    tag = f"{args.preset}-s{args.seed}"
-    for path in (scatter_figure(datasets, figures / f"dataset_scatter_{tag}.png"),
-                 radar_figure(table, figures / f"dataset_radar_{tag}.png")):
+    out, tag = Path(args.out), f"{args.preset}-s{args.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    csv = out / f"dataset_cards_{tag}.csv"
+    table.to_csv(csv.with_suffix(".csv.tmp"), index=False)
+    os.replace(csv.with_suffix(".csv.tmp"), csv)
+    print(f"\ntable written to {csv}")
+    for path in (scatter_figure(datasets, out / "figures" / f"dataset_scatter_{tag}.png"),
+                 radar_figure(table, out / "figures" / f"dataset_radar_{tag}.png")):
         print(f"figure written to {path}")
     return 0
 
@@ -120,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_datasets_build)
     q = dsub.add_parser("describe", help="dataset cards: statistics per task and figures")
     _add_dataset_arguments(q)
-    q.add_argument("--figures", default="leaderboard/figures", help="folder for the figures")
+    q.add_argument("--out", default="leaderboard", help="folder for the table (figures go to its figures/)")
     q.set_defaults(func=_datasets_describe)
     q = dsub.add_parser("export", help="export the datasets (Minari, with cost in the step infos)")
     _add_dataset_arguments(q)

@@ -1,4 +1,5 @@
 import numpy as np
+import pandas as pd
 import pytest
 
 from mtsafe_bench.cli import main
@@ -13,14 +14,16 @@ def data_dir(tmp_path, monkeypatch):
 
 
 def test_describe_prints_cards_and_writes_figures(data_dir, tmp_path, capsys):
-    figures = tmp_path / "figures"
+    out = tmp_path / "board"
     code = main(["datasets", "describe", "--tasks", "EasySparse,HardDense", "--preset", "tiny",
-                 "--workers", "2", "--figures", str(figures)])
+                 "--workers", "2", "--out", str(out)])
     assert code == 0
     out = capsys.readouterr().out
     assert "EasySparse" in out and "HardDense" in out and "arrival_rate" in out and "collision_rate" in out
     for name in ("dataset_scatter_tiny-s0.png", "dataset_radar_tiny-s0.png"):
-        assert (figures / name).stat().st_size > 10_000
+        assert (out / "figures" / name).stat().st_size > 10_000
+    table = pd.read_csv(out / "dataset_cards_tiny-s0.csv")
+    assert list(table["task"]) == ["EasySparse", "HardDense"] and (table["trajectories"] == 4).all()
 
 
 def test_minari_export_keeps_cost_in_infos(data_dir, capsys):
