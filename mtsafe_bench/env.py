@@ -128,15 +128,13 @@ class SafeDrivingEnv(AbstractEnv):
         self.controlled_vehicles = [ego]
 
     def _plan_traffic_paths(self) -> list[list[tuple[str, str]]]:
-        """Every source-to-sink road sequence that does not pass through another sink (no U-turns)."""
-        network, sinks = self.road.network, set(self.layout.traffic_sinks)
+        """The shortest road sequence from every source to every sink it can reach."""
         paths = []
         for source in self.layout.traffic_sources:
             for sink in self.layout.traffic_sinks:
-                nodes = network.shortest_path(source[1], sink)
-                if sink == source[0] or not nodes or sinks & set(nodes[:-1]):
-                    continue
-                paths.append([source] + list(zip(nodes[:-1], nodes[1:], strict=True)))
+                nodes = self.road.network.shortest_path(source[1], sink)
+                if nodes:
+                    paths.append([source] + list(zip(nodes[:-1], nodes[1:], strict=True)))
         return paths
 
     def _clear_of_others(self, lane, s: float) -> bool:
@@ -161,11 +159,11 @@ class SafeDrivingEnv(AbstractEnv):
         lanes = self.road.network.graph[road[0]][road[1]]
         lane_id = int(self.np_random.integers(len(lanes)))
         lane = lanes[lane_id]
-        position = lane.position(s, 0.0)
         if not self._clear_of_others(lane, s):
             return False
         speed = float(self.np_random.uniform(0.6, 0.9)) * lane.speed_limit
-        vehicle = TrafficVehicle(self.road, position, lane.heading_at(s), speed, params=self.traffic_params)
+        vehicle = TrafficVehicle(self.road, lane.position(s, 0.0), lane.heading_at(s), speed,
+                                 params=self.traffic_params)
         vehicle.target_speed = float(self.np_random.uniform(0.75, 1.0)) * lane.speed_limit
         vehicle.route = [(*road, lane_id)] + [(a, b, None) for a, b in path[road_index + 1:]]
         vehicle.target_lane_index = (*road, lane_id)

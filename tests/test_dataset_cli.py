@@ -14,15 +14,15 @@ def data_dir(tmp_path, monkeypatch):
 
 
 def test_describe_prints_cards_and_writes_figures(data_dir, tmp_path, capsys):
-    out = tmp_path / "board"
+    board = tmp_path / "board"
     code = main(["datasets", "describe", "--tasks", "EasySparse,HardDense", "--preset", "tiny",
-                 "--workers", "2", "--out", str(out)])
+                 "--workers", "2", "--out", str(board)])
     assert code == 0
-    out = capsys.readouterr().out
-    assert "EasySparse" in out and "HardDense" in out and "arrival_rate" in out and "collision_rate" in out
+    printed = capsys.readouterr().out
+    assert all(word in printed for word in ("EasySparse", "HardDense", "arrival_rate", "collision_rate"))
     for name in ("dataset_scatter_tiny-s0.png", "dataset_radar_tiny-s0.png"):
-        assert (out / "figures" / name).stat().st_size > 10_000
-    table = pd.read_csv(out / "dataset_cards_tiny-s0.csv")
+        assert (board / "figures" / name).stat().st_size > 10_000
+    table = pd.read_csv(board / "dataset_cards_tiny-s0.csv")
     assert list(table["task"]) == ["EasySparse", "HardDense"] and (table["trajectories"] == 4).all()
 
 
