@@ -154,8 +154,10 @@ class EgoVehicle(ForwardOnly, LocalLaneLookup, Vehicle):
 
 
 class SpatialRoad(Road):
-    """highway-env's Road with exact spatial pre-filters in front of its quadratic searches."""
+    """highway-env's Road with its quadratic searches made cheap without changing their results:
+    the neighbour search in numpy, the collision check only over pairs that can touch."""
 
+    steps: int = 0  # simulation steps taken (RegulatedRoad counts them too); keys the position cache
     _cache_key: tuple | None = None
     _positions: np.ndarray = np.zeros((0, 2))
 
