@@ -81,6 +81,7 @@ class RuleBasedDriver:
         self.rng = np.random.default_rng(seed)
         self.target_lane: int | None = None
         self.lane_change_timer = 0.0
+        self._surroundings: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
@@ -91,6 +92,7 @@ class RuleBasedDriver:
         env = env.unwrapped
         ego, tracker = env.vehicle, env.tracker
         state = tracker.locate(ego.position, ego.heading)
+        self._surroundings = self._project_others(env)
         self._choose_lane(env, state)
         steer = self._steering(env, state)
         accel = self._acceleration(env, state)
@@ -168,17 +170,21 @@ class RuleBasedDriver:
             interaction = (max(desired, 0.0) / max(gap, 0.5)) ** 2
         return float(p.max_acceleration * (free - interaction))
 
-    def _others(self, env):
+    @staticmethod
+    def _project_others(env) -> tuple[list, np.ndarray, np.ndarray]:
+        """The vehicles and obstacles within LOOK_RANGE, with their progress and lateral offset along the
+        ego's route; computed once per action and shared by the leader and follower searches."""
         ego = env.vehicle
-        return [v for v in env.road.vehicles + env.road.objects
-                if v is not ego and np.linalg.norm(v.position - ego.position) < LOOK_RANGE]
+        others = [v for v in env.road.vehicles + env.road.objects
+                  if v is not ego and np.linalg.norm(v.position - ego.position) < LOOK_RANGE]
+        progress, lateral = env.tracker.project(np.array([o.position for o in others]).reshape(-1, 2))
+        return others, progress, lateral
 
     def _follower(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle behind the ego in `lane`, and its speed."""
-        others = self._others(env)
+        others, progress, lateral = self._surroundings
         if not others:
             return float("inf"), 0.0
-        progress, lateral = env.tracker.project(np.array([o.position for o in others]))
         behind = [(state.progress - s, o) for o, s, r in zip(others, progress, lateral, strict=True)
                   if s <= state.progress and abs(r - lane * LANE_WIDTH) < LANE_WIDTH / 2]
         if not behind:
@@ -188,11 +194,10 @@ class RuleBasedDriver:
 
     def _leader(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle in the ego's path along `lane`, and the closing speed."""
-        others = self._others(env)
+        others, progress, lateral = self._surroundings
         if not others:
             return float("inf"), 0.0
         tracker, ego = env.tracker, env.vehicle
-        progress, lateral = tracker.project(np.array([o.position for o in others]))
         # the path runs from where the ego is now towards the target lane's centre
         ego_lateral = lane * LANE_WIDTH if lane != state.lane_id else tracker.lateral_from_reference(state)
         best, closing = float("inf"), 0.0
