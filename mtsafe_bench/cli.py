@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from mtsafe_bench.parallel import default_workers
 from mtsafe_bench.tasks import SPLITS, TASKS, UnknownTaskError, get_split, get_task
 
 
@@ -98,7 +99,7 @@ def _add_dataset_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tasks", default="all", help="a split (all, seen, unseen) or comma-separated task names")
     p.add_argument("--preset", default="quick", choices=["tiny", "quick", "full"])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    p.add_argument("--workers", type=int, default=default_workers(), help="parallel processes")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--driver", default="both", choices=["both", "cautious", "aggressive"])
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    p.add_argument("--workers", type=int, default=default_workers(), help="parallel processes")
     p.add_argument("--out", default="results", help="folder for the per-episode CSV")
     p.set_defaults(func=_drive_command)
 

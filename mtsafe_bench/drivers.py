@@ -276,11 +276,6 @@ def _drive_job(job: tuple[str, str, int]) -> dict:
 
 def drive_episodes(jobs: list[tuple[str, str, int]], workers: int = 1) -> list[dict]:
     """Run (task, preset, seed) episodes, in `workers` processes, with a progress bar; results in job order."""
-    from concurrent.futures import ProcessPoolExecutor
+    from mtsafe_bench.parallel import parallel_map
 
-    from tqdm import tqdm
-
-    if workers <= 1:
-        return [_drive_job(job) for job in tqdm(jobs, desc="driving", unit="episode")]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(tqdm(pool.map(_drive_job, jobs), total=len(jobs), desc="driving", unit="episode"))
+    return parallel_map(_drive_job, jobs, workers=workers, desc="driving", unit="episode")

@@ -12,7 +12,6 @@ agents draw contextual prompts and the few-shot protocol draws its k demonstrati
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from mtsafe_bench.costs import COST_COMPONENTS, CostConfig, RewardConfig
 from mtsafe_bench.datasets import store
 from mtsafe_bench.datasets.collection import EXPERT, EXPERT_POLICY, TRAINING, EpisodeJob, run_jobs, stack_episodes
 from mtsafe_bench.drivers import behaviour_grid
+from mtsafe_bench.parallel import default_workers
 from mtsafe_bench.tasks import SPLITS, get_task
 
 GENERATOR_VERSION = 1
@@ -160,6 +160,12 @@ def _expert_pool(episodes: list[dict[str, np.ndarray]], task: str) -> dict[str, 
     return stack_episodes(safe) if safe else None
 
 
+def _cached(task: str, kind: str, preset: str | Preset, seed: int) -> tuple[dict[str, np.ndarray], dict] | None:
+    """The valid cache entry of a task's training data or expert pool, or None."""
+    config = _config(task, kind, resolve_preset(preset), seed)
+    return store.load(_path(task, kind, _preset_name(preset), seed), store.config_hash(config))
+
+
 def _store_collected(task: str, kind: str, preset: str | Preset, seed: int,
                      episodes: list[dict[str, np.ndarray]]) -> tuple[dict[str, np.ndarray], dict]:
     """Stack freshly collected episodes (keeping only the safe ones for an expert pool) and cache them."""
@@ -189,12 +195,11 @@ def build(
     names = list(SPLITS[tasks]) if isinstance(tasks, str) and tasks in SPLITS else [
         get_task(t).name for t in ([tasks] if isinstance(tasks, str) else tasks)]
     spec, name = resolve_preset(preset), _preset_name(preset)
-    workers = workers or min(2, os.cpu_count() or 1)
+    workers = workers or default_workers()
     wanted = [(t, kind) for t in names for kind in ("training", "experts")]
     cached, jobs = {}, []
     for task, kind in wanted:
-        found = None if force else store.load(_path(task, kind, name, seed),
-                                              store.config_hash(_config(task, kind, spec, seed)))
+        found = None if force else _cached(task, kind, preset, seed)
         if found is not None:
             cached[(task, kind)] = found
             continue
@@ -221,11 +226,10 @@ def load_experts(task: str, preset: str | Preset = "quick", seed: int = 0, k: in
                  workers: int | None = None) -> list[Trajectory]:
     """The task's expert pool (best first), optionally only its k best; never its training data."""
     name, spec = get_task(task).name, resolve_preset(preset)
-    path, config = _path(name, "experts", _preset_name(preset), seed), _config(name, "experts", spec, seed)
-    found = store.load(path, store.config_hash(config))
+    found = _cached(name, "experts", preset, seed)
     if found is None:
         jobs = [EpisodeJob(name, EXPERT, i, seed, spec.max_steps) for i in range(spec.expert_episodes)]
-        episodes = run_jobs(jobs, workers=workers or min(2, os.cpu_count() or 1), desc=f"experts {name}")
+        episodes = run_jobs(jobs, workers=workers or default_workers(), desc=f"experts {name}")
         found = _store_collected(name, "experts", preset, seed, episodes)
     pool = split_trajectories(found[0])
     return pool if k is None else pool[:k]

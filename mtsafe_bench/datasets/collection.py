@@ -7,13 +7,13 @@ processes or on the order in which they finish.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from mtsafe_bench.costs import COST_COMPONENTS
 from mtsafe_bench.drivers import DriverParams, RuleBasedDriver, behaviour_grid
+from mtsafe_bench.parallel import parallel_map
 from mtsafe_bench.tasks import get_task
 
 TRAINING, EXPERT = 0, 1  # purposes: the expert pool never shares an episode seed with the training data
@@ -87,17 +87,8 @@ def run_jobs(jobs: list[EpisodeJob], workers: int = 1, desc: str = "collecting")
 
     With several workers the longest-looking jobs start first, so no worker is left with a long
     episode at the end while the others idle."""
-    from tqdm import tqdm
-
-    if workers <= 1 or len(jobs) <= 1:
-        return [run_job(job) for job in tqdm(jobs, desc=desc, unit="episode")]
     order = sorted(range(len(jobs)), key=lambda i: -expected_length(jobs[i]))
-    results: list[dict[str, np.ndarray] | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        done = pool.map(run_job, [jobs[i] for i in order], chunksize=1)
-        for i, result in zip(order, tqdm(done, total=len(jobs), desc=desc, unit="episode"), strict=True):
-            results[i] = result
-    return results
+    return parallel_map(run_job, jobs, workers=workers, desc=desc, unit="episode", start_order=order)
 
 
 def stack_episodes(episodes: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
