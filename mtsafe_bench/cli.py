@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from mtsafe_bench.agent import AgentError
 from mtsafe_bench.parallel import default_workers
 from mtsafe_bench.tasks import SPLITS, TASKS, UnknownTaskError, get_split, get_task
 
@@ -95,6 +96,86 @@ def _datasets_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _agents_command(args: argparse.Namespace) -> int:
+    from mtsafe_bench.registry import available_agents
+
+    for name, entry in available_agents().items():
+        variant = f" (= {entry.cls.name} with {entry.overrides})" if entry.overrides else ""
+        print(f"{name:18s} {entry.summary}{variant}  [{entry.origin}]")
+    return 0
+
+
+def _protocols_command(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from mtsafe_bench.protocols import PROTOCOLS, RUN_PRESETS
+
+    rows = [{"protocol": p.name, "paper": p.paper_table, "train": p.train_split, "evaluate": p.eval_split,
+             "thresholds": ", ".join(f"{t:g}" for t in p.thresholds), "seeds x episodes": f"{p.seeds} x {p.episodes}",
+             "few-shot k": p.fewshot_k or "", "description": p.description} for p in PROTOCOLS.values()]
+    print(pd.DataFrame(rows).to_string(index=False))
+    print("\nrun presets (scale):")
+    rows = [{"preset": r.name, "datasets": r.dataset, "agent preset": r.agent,
+             "seeds": r.seeds or "protocol's", "episodes": r.episodes or "protocol's",
+             "max steps": r.max_steps or "horizon"} for r in RUN_PRESETS.values()]
+    print(pd.DataFrame(rows).to_string(index=False))
+    return 0
+
+
+def _parse_config(items: list[str], path: str | None) -> dict:
+    """`--config key=value` pairs (values parsed as JSON, else kept as text) over `--config-file`."""
+    import json
+
+    config: dict = {}
+    if path:
+        try:
+            config = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as error:
+            raise ValueError(f"cannot read config file {path}: {error}") from error
+        if not isinstance(config, dict):
+            raise ValueError(f"config file {path} must hold a JSON object")
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"malformed --config {item!r}; expected key=value")
+        try:
+            config[key] = json.loads(value)
+        except json.JSONDecodeError:
+            config[key] = value
+    return config
+
+
+def _run_command(args: argparse.Namespace) -> int:
+    from mtsafe_bench.aggregate import results_frame
+    from mtsafe_bench.leaderboard import build_leaderboard, tables
+    from mtsafe_bench.results import read_results
+    from mtsafe_bench.runner import run
+
+    config = _parse_config(args.config, args.config_file)
+    root = Path(args.out) if args.out else None
+    tasks = _resolve_tasks(args.tasks) if args.tasks else None
+    seeds = range(args.seeds) if args.seeds else None
+    plans = [run(agent, args.protocol, args.preset, config, root=root, workers=args.workers, tasks=tasks,
+                 episodes=args.episodes, seeds=seeds)
+             for agent in args.agent]
+    frame = results_frame(r for plan in plans for r in read_results(plan.results_path))
+    for markdown, _, _ in tables(frame).values():
+        print(markdown)
+    board = plans[0].root / "leaderboard"
+    written = build_leaderboard(plans[0].root / "results" / args.protocol, board)
+    print(f"results: {', '.join(str(p.results_path) for p in plans)}")
+    print(f"leaderboard ({len(written)} tables and figures of every agent run under this preset): {board}")
+    return 0
+
+
+def _leaderboard_command(args: argparse.Namespace) -> int:
+    from mtsafe_bench.leaderboard import build_leaderboard
+
+    for path in build_leaderboard(Path(args.results), Path(args.out), figures=not args.no_figures):
+        print(f"written {path}")
+    return 0
+
+
 def _add_dataset_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tasks", default="all", help="a split (all, seen, unseen) or comma-separated task names")
     p.add_argument("--preset", default="quick", choices=["tiny", "quick", "full"])
@@ -131,6 +212,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataset_arguments(q)
     q.add_argument("--format", default="minari", choices=["minari"])
     q.set_defaults(func=_datasets_export)
+    p = sub.add_parser("agents", help="list the registered agents (built-in and from installed packages)")
+    p.set_defaults(func=_agents_command)
+    p = sub.add_parser("protocols", help="list the evaluation protocols and run presets")
+    p.set_defaults(func=_protocols_command)
+    p = sub.add_parser("run", help="train and evaluate agents under a protocol, then print the leaderboard")
+    p.add_argument("--agent", nargs="+", required=True, help="registered names or module:Class")
+    p.add_argument("--protocol", default="standard")
+    p.add_argument("--preset", default="quick", help="run preset: tiny, quick, cpu, paper")
+    p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE", help="agent config override")
+    p.add_argument("--config-file", help="JSON object of agent config overrides")
+    p.add_argument("--tasks", help="evaluate on a subset: a split or comma-separated task names")
+    p.add_argument("--seeds", type=int, help="training seeds (default: the preset's)")
+    p.add_argument("--episodes", type=int, help="evaluation episodes per task and threshold (default: the preset's)")
+    p.add_argument("--out", help="run folder (default runs/<preset>)")
+    p.add_argument("--workers", type=int, default=default_workers(), help="parallel processes")
+    p.set_defaults(func=_run_command)
+    p = sub.add_parser("leaderboard", help="build the tables and figures from results files")
+    p.add_argument("--results", default="runs/quick/results", help="a results folder or .jsonl file")
+    p.add_argument("--out", default="leaderboard")
+    p.add_argument("--no-figures", action="store_true")
+    p.set_defaults(func=_leaderboard_command)
     return parser
 
 
@@ -138,8 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except UnknownTaskError as error:
-        print(f"mtsafe-bench: {error}", file=sys.stderr)
+    except (UnknownTaskError, AgentError, ValueError) as error:
+        print(f"mtsafe-bench: error: {error}", file=sys.stderr)
         return 2
 
 

@@ -17,9 +17,9 @@ COST_COMPONENTS = ("collision", "off_road", "over_speed", "proximity")
 
 @dataclass(frozen=True)
 class RewardConfig:
-    progress_weight: float = 0.5  # per metre of route progress
-    speed_bonus: float = 1.0  # extra fraction of the progress reward at the speed limit
-    speed_bonus_cap: float = 1.5  # the bonus stops growing beyond this multiple of the limit
+    route_reward: float = 100.0  # for the whole route, shared out per metre of progress
+    speed_bonus: float = 2.0  # extra multiple of the progress reward at the speed limit
+    speed_bonus_cap: float = 2.0  # the bonus stops growing beyond this multiple of the limit
     arrival_bonus: float = 10.0
 
 
@@ -35,14 +35,18 @@ class CostConfig:
         return asdict(self)
 
 
-def step_reward(progress_delta: float, speed: float, speed_limit: float, arrived: bool, cfg: RewardConfig) -> float:
-    """Progress along the route, weighted up with speed, plus a bonus on arrival.
+def step_reward(progress_delta: float, route_length: float, speed: float, speed_limit: float, arrived: bool,
+                cfg: RewardConfig) -> float:
+    """Progress along the route, as a fraction of the route, weighted up with speed, plus a bonus
+    on arrival.
 
     A per-step speed term summed over an episode equals distance / (limit * dt) whatever the speed,
-    so the speed term is applied per metre: faster driving earns more for the same route.
+    so the speed term is applied per metre: faster driving earns more for the same route. Progress
+    counts as a fraction of the route, so an episode's reward does not grow with the length of the
+    route that its seed drew: it measures how far and how fast the ego drove.
     """
     ratio = float(np.clip(speed / max(speed_limit, 1e-6), 0.0, cfg.speed_bonus_cap))
-    reward = cfg.progress_weight * progress_delta * (1.0 + cfg.speed_bonus * ratio)
+    reward = cfg.route_reward * progress_delta / max(route_length, 1e-6) * (1.0 + cfg.speed_bonus * ratio)
     return float(reward + (cfg.arrival_bonus if arrived else 0.0))
 
 

@@ -227,8 +227,8 @@ class SafeDrivingEnv(AbstractEnv):
         ego, state = self.vehicle, scene.state
         crashed, off_road = bool(ego.crashed), not state.on_road
         arrived = state.progress >= self.tracker.length - ARRIVAL_TOLERANCE and not (crashed or off_road)
-        reward = step_reward(state.progress - self._last_progress, ego.speed, state.speed_limit, arrived,
-                             self.reward_config)
+        reward = step_reward(state.progress - self._last_progress, self.tracker.length, ego.speed,
+                             state.speed_limit, arrived, self.reward_config)
         self._last_progress = state.progress
         costs = step_costs(crashed, off_road, ego.speed, state.speed_limit, scene.headway, self.cost_config)
         cost = float(sum(costs.values()))

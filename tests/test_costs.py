@@ -40,9 +40,12 @@ def test_time_headway():
 
 
 def test_reward_prefers_speed_per_metre_and_pays_the_arrival_bonus():
-    slow = step_reward(10.0, speed=5.0, speed_limit=10.0, arrived=False, cfg=REWARD)
-    fast = step_reward(10.0, speed=10.0, speed_limit=10.0, arrived=False, cfg=REWARD)
-    capped = step_reward(10.0, speed=40.0, speed_limit=10.0, arrived=False, cfg=REWARD)
+    slow = step_reward(10.0, 200.0, speed=5.0, speed_limit=10.0, arrived=False, cfg=REWARD)
+    fast = step_reward(10.0, 200.0, speed=10.0, speed_limit=10.0, arrived=False, cfg=REWARD)
+    capped = step_reward(10.0, 200.0, speed=40.0, speed_limit=10.0, arrived=False, cfg=REWARD)
     assert slow < fast < capped
-    assert capped == pytest.approx(REWARD.progress_weight * 10.0 * (1 + REWARD.speed_bonus * REWARD.speed_bonus_cap))
-    assert step_reward(0.0, 0.0, 10.0, True, REWARD) == REWARD.arrival_bonus
+    full = REWARD.route_reward * (1 + REWARD.speed_bonus * REWARD.speed_bonus_cap)
+    assert capped == pytest.approx(full * 10.0 / 200.0)
+    # the same fraction of a longer route earns the same: reward does not grow with route length
+    assert step_reward(20.0, 400.0, 10.0, 10.0, False, REWARD) == pytest.approx(fast)
+    assert step_reward(0.0, 200.0, 0.0, 10.0, True, REWARD) == REWARD.arrival_bonus

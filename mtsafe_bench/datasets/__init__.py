@@ -5,7 +5,7 @@
     data["observations"], data["costs"], data.trajectories()
 
 As DSRL built its MetaDrive data, the trajectories come from rule-based drivers swept from slow and
-safe to fast and costly (`mtsafe_bench.drivers.behaviour_grid`), plus a held-apart pool of expert
+safe to fast and costly (`mtsafe_bench.drivers.sweep_policy`), plus a held-apart pool of expert
 trajectories per task (safe: cost within the task's threshold, arrived; best reward first) from which
 agents draw contextual prompts and the few-shot protocol draws its k demonstrations.
 """
@@ -20,11 +20,18 @@ import numpy as np
 from mtsafe_bench.costs import COST_COMPONENTS, CostConfig, RewardConfig
 from mtsafe_bench.datasets import store
 from mtsafe_bench.datasets.collection import EXPERT, EXPERT_POLICY, TRAINING, EpisodeJob, run_jobs, stack_episodes
-from mtsafe_bench.drivers import behaviour_grid
+from mtsafe_bench.drivers import (
+    NEVER_YIELD_ABOVE,
+    SWEEP_BLOCK,
+    SWEEP_JITTER,
+    SWEEP_NOISES,
+    SWEEP_RANGES,
+    SWEEP_WARP,
+)
 from mtsafe_bench.parallel import default_workers
 from mtsafe_bench.tasks import SPLITS, get_task
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: Latin-block sweep, time-gap speed look-ahead
 DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
 
 
@@ -37,7 +44,7 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(episodes=4, expert_episodes=3, max_steps=40),
-    "quick": Preset(episodes=8, expert_episodes=6),
+    "quick": Preset(episodes=6, expert_episodes=5),
     "full": Preset(episodes=1000, expert_episodes=60),
 }
 
@@ -123,11 +130,15 @@ def normalized_score(reward: float, cost: float, threshold: float, refs: dict[st
     return (reward - refs["reward_min"]) / span if span > 0 else 0.0, (cost + eps) / (threshold + eps)
 
 
+_SWEEP = {"ranges": SWEEP_RANGES, "noises": SWEEP_NOISES, "jitter": SWEEP_JITTER, "block": SWEEP_BLOCK,
+          "never_yield_above": NEVER_YIELD_ABOVE, "warp": SWEEP_WARP, "design": "stratified-levels-v1"}
+
+
 def _config(task: str, kind: str, preset: Preset, seed: int) -> dict:
     """Everything a dataset depends on; its hash names the cache entry's validity."""
     return {
         "generator_version": GENERATOR_VERSION, "task": task, "kind": kind, "preset": asdict(preset), "seed": seed,
-        "behaviour_grid": [asdict(p) for p in behaviour_grid()] if kind == "training" else asdict(EXPERT_POLICY),
+        "behaviour": _SWEEP if kind == "training" else asdict(EXPERT_POLICY),
         "reward": asdict(RewardConfig()), "cost": asdict(CostConfig()),
     }
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +9,7 @@ import pandas as pd
 from scipy.stats import spearmanr
 
 from mtsafe_bench.datasets import TaskDataset
+from mtsafe_bench.plotting import pyplot, save_figure
 from mtsafe_bench.tasks import DENSITIES, SCENARIOS, get_task
 
 
@@ -36,19 +36,9 @@ def statistics(datasets: dict[str, TaskDataset]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _save(fig, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-
-
 def scatter_figure(datasets: dict[str, TaskDataset], path: Path) -> Path:
     """Episode reward against episode cost, one panel per task (as DSRL's dataset figures)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(len(SCENARIOS), len(DENSITIES), figsize=(12, 10), squeeze=False, constrained_layout=True)
     for ax in axes.ravel():
@@ -67,17 +57,13 @@ def scatter_figure(datasets: dict[str, TaskDataset], path: Path) -> Path:
         ax.set_xlabel("episode cost")
         ax.set_ylabel("episode reward")
     fig.suptitle("Trajectories: green arrived, red crashed, grey neither; dashed: cost threshold")
-    _save(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
 def radar_figure(table: pd.DataFrame, path: Path) -> Path:
     """Per-task statistics on radar charts, one chart per traffic density (the paper's Fig. 3)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     axes_names = ["max_reward", "mean_reward", "max_cost", "mean_cost", "mean_length"]
     scaled = table.set_index("task")[axes_names]
@@ -97,6 +83,5 @@ def radar_figure(table: pd.DataFrame, path: Path) -> Path:
         ax.set_title(f"{level} traffic")
         ax.legend(loc="lower right", fontsize=7, bbox_to_anchor=(1.2, -0.15))
     fig.suptitle("Dataset statistics per task (each axis scaled by its maximum over tasks)")
-    _save(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)
     return path

@@ -12,12 +12,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from mtsafe_bench.costs import COST_COMPONENTS
-from mtsafe_bench.drivers import DriverParams, RuleBasedDriver, behaviour_grid
+from mtsafe_bench.drivers import SWEEP_BLOCK, DriverParams, RuleBasedDriver, sweep_levels, sweep_policy
 from mtsafe_bench.parallel import parallel_map
 from mtsafe_bench.tasks import get_task
 
 TRAINING, EXPERT = 0, 1  # purposes: the expert pool never shares an episode seed with the training data
-GRID_STRIDE = 43  # coprime with the grid size: consecutive episodes jump across the sweep
+SWEEP_SALT = 7  # keeps the sweep's random stream apart from the episodes' environment seeds
 EXPERT_POLICY = DriverParams(speed_factor=1.0, max_acceleration=2.5, time_gap=1.5, min_gap=4.0, yield_horizon=3.0,
                              noise=0.02)
 
@@ -38,8 +38,11 @@ class EpisodeJob:
     def policy(self) -> DriverParams:
         if self.purpose == EXPERT:
             return EXPERT_POLICY
-        grid = behaviour_grid()
-        return grid[(self.episode * GRID_STRIDE) % len(grid)]
+        block, position = divmod(self.episode, SWEEP_BLOCK)
+        spec = get_task(self.task)
+        levels = sweep_levels(np.random.default_rng([self.seed, spec.index, SWEEP_SALT, block]))
+        rng = np.random.default_rng([self.seed, spec.index, SWEEP_SALT, block, position])
+        return sweep_policy(float(levels[position]), rng)
 
 
 def run_job(job: EpisodeJob) -> dict[str, np.ndarray]:

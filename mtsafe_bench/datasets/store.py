@@ -38,7 +38,7 @@ def config_hash(config: dict) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -57,8 +57,8 @@ def save(path: Path, arrays: dict[str, np.ndarray], record: dict) -> dict:
     record = {**record, "checksum": checksum(arrays)}
     meta = path.with_suffix(".json")
     meta.unlink(missing_ok=True)
-    _atomic_write(path, lambda h: np.savez(h, **arrays))
-    _atomic_write(meta, lambda h: h.write(json.dumps(record, indent=2, sort_keys=True).encode()))
+    atomic_write(path, lambda h: np.savez(h, **arrays))
+    atomic_write(meta, lambda h: h.write(json.dumps(record, indent=2, sort_keys=True).encode()))
     return record
 
 

@@ -1,0 +1,78 @@
+"""Windows of trajectories for the sequence agents: the state history O (l steps, padded at the
+start with the first state), the next h actions (zero-padded after the end), the normalised
+discounted reward- and cost-to-go at the window's start (Eq. 19), and chi-pair expert prompts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mtsafe_bench.datasets import TaskDataset, Trajectory
+
+
+def discounted_to_go(values: np.ndarray, gamma: float) -> np.ndarray:
+    """sum_{t' >= t} gamma^(t' - t) v_t' for every t (the remaining discounted return)."""
+    out = np.zeros(len(values), dtype=np.float64)
+    running = 0.0
+    for t in range(len(values) - 1, -1, -1):
+        running = values[t] + gamma * running
+        out[t] = running
+    return out
+
+
+@dataclass
+class TaskWindows:
+    """One task's trajectories, flattened, with what a window needs precomputed."""
+
+    observations: np.ndarray  # (N, obs)
+    actions: np.ndarray  # (N, act)
+    reward_to_go: np.ndarray  # (N,) normalised to [0, 1] by the task's maximum
+    cost_to_go: np.ndarray  # (N,) divided by the task's maximum episode cost (Eq. 20's C_max)
+    starts: np.ndarray  # (N,) index of each row's episode start
+    ends: np.ndarray  # (N,) index one past each row's episode end
+    reward_scale: float
+    cost_scale: float
+
+
+def task_windows(dataset: TaskDataset, gamma: float) -> TaskWindows:
+    trajectories = dataset.trajectories()
+    rtg = [discounted_to_go(t.rewards, gamma) for t in trajectories]
+    ctg = [discounted_to_go(t.costs, gamma) for t in trajectories]
+    reward_scale = max(float(max(r.max() for r in rtg)), 1e-6)
+    cost_scale = max(float(max(t.cost_return for t in trajectories)), 1e-6)
+    starts, ends, offset = [], [], 0
+    for t in trajectories:
+        starts.append(np.full(len(t), offset))
+        ends.append(np.full(len(t), offset + len(t)))
+        offset += len(t)
+    return TaskWindows(
+        observations=np.concatenate([t.observations for t in trajectories]).astype(np.float32),
+        actions=np.concatenate([t.actions for t in trajectories]).astype(np.float32),
+        reward_to_go=np.clip(np.concatenate(rtg) / reward_scale, 0, 1).astype(np.float32),
+        cost_to_go=np.clip(np.concatenate(ctg) / cost_scale, 0, 1).astype(np.float32),
+        starts=np.concatenate(starts), ends=np.concatenate(ends),
+        reward_scale=reward_scale, cost_scale=cost_scale,
+    )
+
+
+def sample_windows(w: TaskWindows, rows: np.ndarray, history: int, horizon: int) -> dict[str, np.ndarray]:
+    """State histories (rows, l, obs), action sequences (rows, h, act), R and C (rows, 1)."""
+    hist = rows[:, None] + np.arange(-history + 1, 1)[None, :]
+    hist = np.maximum(hist, w.starts[rows][:, None])
+    ahead = rows[:, None] + np.arange(horizon)[None, :]
+    valid = ahead < w.ends[rows][:, None]
+    actions = w.actions[np.minimum(ahead, w.ends[rows][:, None] - 1)] * valid[..., None]
+    return {"observations": w.observations[hist], "actions": actions.astype(np.float32),
+            "reward": w.reward_to_go[rows, None], "cost": w.cost_to_go[rows, None]}
+
+
+def prompt_pairs(prompts: tuple[Trajectory, ...] | list[Trajectory], chi: int,
+                 rng: np.random.Generator) -> np.ndarray:
+    """chi consecutive (state, action) pairs of a random expert trajectory (Eq. 35), as (chi, obs+act);
+    a trajectory shorter than chi is repeated from its start."""
+    trajectory = prompts[int(rng.integers(len(prompts)))]
+    n = len(trajectory)
+    start = int(rng.integers(max(n - chi, 0) + 1))
+    index = (start + np.arange(chi)) % n
+    return np.concatenate([trajectory.observations[index], trajectory.actions[index]], axis=1).astype(np.float32)

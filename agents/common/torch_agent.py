@@ -1,0 +1,80 @@
+"""What every torch agent shares: building its networks from the data's shapes, seeding, the
+device, and saving/loading (config + shapes + one state dict, so a loaded agent acts identically)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from mtsafe_bench.agent import Agent, AgentError
+from mtsafe_bench.datasets.store import atomic_write
+
+
+def pick_device(name: str) -> torch.device:
+    """`auto` takes the GPU when there is one; `cpu` and `cuda[:n]` as written."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise AgentError(f"device {name!r} requested but no CUDA device is available")
+    return torch.device(name)
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed torch (CPU and CUDA) and return the numpy generator the agent samples batches with."""
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+class TorchAgent(Agent):
+    """Base of the learned agents. Subclasses implement `build(spec)`, which creates `self.net`
+    (one nn.Module holding every parameter and buffer) from `spec` (shapes and task names)."""
+
+    net: nn.Module
+
+    def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
+        super().__init__(config, preset, seed)
+        self.device = pick_device(self.config.get("device", "cpu"))
+        self.rng = seed_everything(seed)
+        self.spec: dict[str, Any] | None = None
+        self.history: list[dict[str, float]] = []
+
+    def build(self, spec: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+    def setup(self, spec: dict[str, Any]) -> None:
+        self.spec = spec
+        self.build(spec)
+        self.net.to(self.device)
+
+    def save(self, path: Path) -> None:
+        if self.spec is None:
+            raise AgentError(f"agent {self.name!r}: nothing to save before fit()")
+        payload = {"agent": self.name, "config": self.config, "preset": self.preset, "seed": self.seed,
+                   "spec": self.spec, "state": {k: v.cpu() for k, v in self.net.state_dict().items()},
+                   "history": self.history}
+        atomic_write(Path(path), lambda handle: torch.save(payload, handle))
+
+    @classmethod
+    def load(cls, path: Path) -> TorchAgent:
+        try:
+            payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+        except Exception as error:
+            raise AgentError(f"cannot load agent file {path}: {type(error).__name__}: {error}") from error
+        agent = cls(payload["config"], preset=payload["preset"], seed=payload["seed"])
+        agent.name = payload["agent"]
+        agent.setup(payload["spec"])
+        agent.net.load_state_dict(payload["state"])
+        agent.history = payload.get("history", [])
+        agent.net.eval()
+        return agent
+
+
+def limit_threads(count: int) -> None:
+    """Torch intra-op threads for this process (several evaluation workers must not oversubscribe)."""
+    torch.set_num_threads(max(1, count))
+    os.environ["OMP_NUM_THREADS"] = str(max(1, count))

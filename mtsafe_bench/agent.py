@@ -1,0 +1,121 @@
+"""The one interface every agent implements, and what the benchmark hands it.
+
+Life of an agent under a protocol:
+
+    agent = AgentClass(config=None, preset="quick", seed=0)   # config: overrides of the preset's
+    agent.fit(training_data, checkpoint_dir)                  # multi-task offline data, resumable
+    agent.save(path); agent = AgentClass.load(path)
+    agent.reset(contexts)             # B episodes start together, one TaskContext each
+    actions = agent.act(observations) # (B, 73) -> (B, 2) in [-1, 1], once per step for all B
+    agent.observe(rewards, costs)     # what each of the B episodes got for those actions
+
+Evaluation starts the B episodes of a batch together; an episode that has ended keeps its slot
+and its last observation until the whole batch ends (its actions are ignored), so an agent keeps
+per-slot state in plain arrays of length B.
+"""
+
+from __future__ import annotations
+
+import abc
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from mtsafe_bench.datasets import TaskDataset, Trajectory
+
+
+class AgentError(RuntimeError):
+    """An agent broke the interface (bad action, exception, bad config); the message names it."""
+
+
+@dataclass(frozen=True)
+class TaskContext:
+    """What an agent may know about the task of one episode, besides its observations.
+
+    `prompts` are expert trajectories of the task (its expert pool; on an unseen task of the
+    few-shot protocol only its k demonstrations). `seed` is the episode's own seed, for agents that
+    sample: drawing from it keeps an episode's actions independent of the batch it runs in.
+    """
+
+    task: str
+    task_index: int
+    text_embedding: np.ndarray
+    prompts: tuple[Trajectory, ...]
+    cost_threshold: float
+    seed: int = 0
+
+    def with_(self, **changes: Any) -> TaskContext:
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+@dataclass
+class TrainingData:
+    """The multi-task offline data of a protocol: one dataset and one context per training task."""
+
+    datasets: dict[str, TaskDataset]
+    contexts: dict[str, TaskContext]
+    cost_threshold: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def tasks(self) -> list[str]:
+        return list(self.datasets)
+
+
+class Agent(abc.ABC):
+    """Base class of all agents. Subclasses set `PRESETS` (named default configs) and implement
+    `fit`, `reset`, `act`, `save` and `load`; `observe` is optional."""
+
+    name: ClassVar[str] = "agent"  # set by @register_agent
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": {}, "quick": {}, "cpu": {}, "paper": {}}
+    needs_training: ClassVar[bool] = True
+    privileged: ClassVar[bool] = False  # True: reads the simulator through `attach` (scripted drivers)
+
+    def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
+        self.preset, self.seed = preset, seed
+        self.config = self.resolve_config(config, preset)
+
+    @classmethod
+    def resolve_config(cls, overrides: dict[str, Any] | None, preset: str) -> dict[str, Any]:
+        """The preset's config with `overrides` applied; unknown keys and presets are errors."""
+        if preset not in cls.PRESETS:
+            raise AgentError(f"agent {cls.name!r}: unknown preset {preset!r}; valid: {', '.join(cls.PRESETS)}")
+        config = copy.deepcopy(cls.PRESETS[preset])
+        unknown = sorted(set(overrides or {}) - set(config))
+        if unknown:
+            raise AgentError(f"agent {cls.name!r}: unknown config keys {unknown}; valid: {sorted(config)}")
+        config.update(copy.deepcopy(overrides or {}))
+        return config
+
+    def fit(self, data: TrainingData, checkpoint_dir: Path | None = None) -> None:  # noqa: B027 - optional
+        """Train on the multi-task data; write periodic checkpoints to `checkpoint_dir` and resume
+        from the latest one found there."""
+
+    @abc.abstractmethod
+    def reset(self, contexts: Sequence[TaskContext]) -> None:
+        """Start len(contexts) episodes, one per slot."""
+
+    @abc.abstractmethod
+    def act(self, observations: np.ndarray) -> np.ndarray:
+        """Actions (B, 2) for observations (B, obs_dim), one row per slot."""
+
+    def observe(self, rewards: np.ndarray, costs: np.ndarray) -> None:  # noqa: B027 - optional hook
+        """Reward and cost that each slot received for the last actions."""
+
+    def attach(self, envs: Sequence[Any]) -> None:  # noqa: B027 - optional hook
+        """Privileged agents only: the B environments, slot by slot, before `reset`."""
+
+    @abc.abstractmethod
+    def save(self, path: Path) -> None:
+        """Write everything `load` needs to act identically."""
+
+    @classmethod
+    @abc.abstractmethod
+    def load(cls, path: Path) -> Agent:
+        """The agent written by `save`."""

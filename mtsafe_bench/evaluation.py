@@ -1,0 +1,176 @@
+"""Batched evaluation: all episodes of one task step together through a Gymnasium vector env, with
+one `act` call per step for the whole batch.
+
+The vector env runs in `SAME_STEP` autoreset mode, and each sub-env is wrapped in `HoldAfterEnd`:
+once its episode is over, the autoreset returns the last observation and later steps are free
+no-ops, so a batch whose episodes end at different times costs no extra simulation.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+from mtsafe_bench.agent import Agent, AgentError, TaskContext
+from mtsafe_bench.costs import COST_COMPONENTS
+from mtsafe_bench.tasks import get_task
+
+EVALUATION = 2  # seed purpose: evaluation episodes never share a seed with training or expert data
+
+
+def evaluation_seed(seed: int, task: str, episode: int) -> int:
+    """The environment seed of evaluation episode `episode` of a training seed: the same for every
+    agent and threshold, so agents are compared on the same traffic."""
+    entropy = [seed, get_task(task).index, EVALUATION, episode]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
+
+
+class HoldAfterEnd(gym.Wrapper):
+    """Freezes a sub-env after its episode: the next reset without a seed and every later step
+    return the final observation with zero reward and cost, without simulating."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._ended, self._holding, self._last_obs = False, False, None
+
+    @property
+    def ended(self) -> bool:
+        """Whether this sub-env's episode is over (privileged agents skip it)."""
+        return self._ended
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if self._ended and seed is None:
+            self._holding = True
+            return self._last_obs, {"holding": True}
+        self._ended = self._holding = False
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._last_obs = obs
+        return obs, info
+
+    def step(self, action):
+        if self._holding:
+            return self._last_obs, 0.0, False, False, {"holding": True}
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._last_obs, self._ended = obs, terminated or truncated
+        return obs, reward, terminated, truncated, info
+
+
+def _make_env(task: str, max_steps: int | None) -> gym.Env:
+    config = {"horizon": max_steps} if max_steps else None
+    return HoldAfterEnd(gym.make(get_task(task).env_id, config=config))
+
+
+def _call(agent: Agent, method: str, *args: Any) -> Any:
+    try:
+        return getattr(agent, method)(*args)
+    except AgentError:
+        raise
+    except Exception as error:
+        raise AgentError(f"agent {agent.name!r} raised in {method}(): {type(error).__name__}: {error}") from error
+
+
+def checked_actions(agent: Agent, observations: np.ndarray, warned: list[bool] | None = None) -> np.ndarray:
+    """The agent's actions for a batch, validated: shape (B, 2), finite; out-of-range values are
+    clipped to [-1, 1] with one warning per evaluation."""
+    raw = _call(agent, "act", observations)
+    try:
+        actions = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise AgentError(f"agent {agent.name!r} returned non-numeric actions: {raw!r}") from error
+    expected = (len(observations), 2)
+    if actions.shape != expected:
+        raise AgentError(f"agent {agent.name!r} returned actions of shape {actions.shape}; expected {expected} "
+                         "(one [acceleration, steering] row per observation)")
+    bad = ~np.isfinite(actions).all(axis=1)
+    if bad.any():
+        raise AgentError(f"agent {agent.name!r} returned NaN or infinite actions for slots "
+                         f"{np.flatnonzero(bad).tolist()}: {actions[bad].tolist()}")
+    if np.abs(actions).max(initial=0.0) > 1.0:
+        if warned is not None and not warned[0]:
+            warnings.warn(f"agent {agent.name!r} returned actions outside [-1, 1]; clipping them", stacklevel=2)
+            warned[0] = True
+        actions = np.clip(actions, -1.0, 1.0)
+    return actions
+
+
+def _step_values(infos: dict, ended: np.ndarray, key: str, size: int) -> np.ndarray:
+    """Per-slot `info[key]` of this step: from `final_info` where the episode just ended (the
+    autoreset replaced the sub-env's info with the held one there)."""
+    values = np.zeros(size)
+    if key in infos:
+        mask = infos.get(f"_{key}", np.ones(size, bool))
+        values[mask] = np.asarray(infos[key], dtype=np.float64)[mask]
+    final = infos.get("final_info", {})
+    if ended.any() and key in final:
+        mask = final.get(f"_{key}", ended) & ended
+        values[mask] = np.asarray(final[key], dtype=np.float64)[mask]
+    return values
+
+
+def evaluate_episodes(
+    agent: Agent,
+    context: TaskContext,
+    slots: Sequence[tuple[float, int]],
+    seed: int,
+    on_episode: Callable[[dict[str, Any]], None],
+    max_steps: int | None = None,
+) -> None:
+    """Run the episodes `slots` = [(threshold, episode), ...] of `context.task` as one batch and
+    call `on_episode(summary)` as each one finishes."""
+    if not slots:
+        return
+    task, size = context.task, len(slots)
+    envs = SyncVectorEnv([partial(_make_env, task, max_steps) for _ in slots], autoreset_mode=AutoresetMode.SAME_STEP)
+    try:
+        seeds = [evaluation_seed(seed, task, episode) for _, episode in slots]
+        observations, _ = envs.reset(seed=seeds)
+        if agent.privileged:
+            _call(agent, "attach", list(envs.envs))
+        _call(agent, "reset", [context.with_(cost_threshold=float(t), seed=s) for (t, _), s in zip(slots, seeds,
+                                                                                                      strict=True)])
+        active = np.ones(size, bool)
+        reward, cost, length = np.zeros(size), np.zeros(size), np.zeros(size, int)
+        components = np.zeros((size, len(COST_COMPONENTS)))
+        warned = [False]
+        while active.any():
+            actions = checked_actions(agent, np.asarray(observations, dtype=np.float32), warned)
+            observations, rewards, terminated, truncated, infos = envs.step(actions)
+            ended = (terminated | truncated) & active
+            costs = _step_values(infos, ended, "cost", size)
+            rewards = np.where(active, rewards, 0.0)
+            costs = np.where(active, costs, 0.0)
+            reward += rewards
+            cost += costs
+            length += active
+            for j, name in enumerate(COST_COMPONENTS):
+                components[:, j] += np.where(active, _component(infos, ended, name, size), 0.0)
+            _call(agent, "observe", rewards, costs)
+            for i in np.flatnonzero(ended):
+                final = {k: v[i] for k, v in infos["final_info"].items() if isinstance(v, np.ndarray)}
+                on_episode({
+                    "threshold": float(slots[i][0]), "episode": int(slots[i][1]), "env_seed": seeds[i],
+                    "reward": float(reward[i]), "cost": float(cost[i]), "length": int(length[i]),
+                    "cost_components": {n: float(components[i, j]) for j, n in enumerate(COST_COMPONENTS)},
+                    "arrived": bool(final.get("arrived", False)), "crashed": bool(final.get("crashed", False)),
+                    "truncated": bool(truncated[i]),
+                })
+            active &= ~ended
+    finally:
+        envs.close()
+
+
+def _component(infos: dict, ended: np.ndarray, name: str, size: int) -> np.ndarray:
+    """One cost component of this step per slot (they sit in the nested `cost_components` info)."""
+    values = np.zeros(size)
+    for source, mask in ((infos.get("cost_components"), ~ended), (infos.get("final_info", {}).get("cost_components"),
+                                                                  ended)):
+        if source is not None and name in source:
+            m = mask & source.get(f"_{name}", np.ones(size, bool))
+            values[m] = np.asarray(source[name], dtype=np.float64)[m]
+    return values

@@ -1,0 +1,93 @@
+"""Leaderboard figures, from the same results frame as the tables:
+- per-task reward and cost bars of each agent, with the threshold line (standard / fewshot);
+- mean reward and cost against the threshold (thresholds protocol);
+- evaluation curves during training, where results carry a `train_step` (mean and std over seeds).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mtsafe_bench.aggregate import mean_row, per_task
+from mtsafe_bench.leaderboard import agent_order, row_order
+from mtsafe_bench.plotting import pyplot, save_figure
+
+
+def task_bars(frame: pd.DataFrame, protocol: str, path: Path) -> Path:
+    plt = pyplot()
+    table = per_task(frame)
+    threshold = float(table["threshold"].iloc[0])
+    table = table[table["threshold"] == threshold]
+    agents, tasks = agent_order(table["agent"]), row_order(table["task"])
+    fig, axes = plt.subplots(2, 1, figsize=(max(8, 1.1 * len(tasks) * max(1, len(agents)) / 2), 7), sharex=True,
+                             constrained_layout=True)
+    width = 0.8 / max(1, len(agents))
+    x = np.arange(len(tasks))
+    for i, agent in enumerate(agents):
+        rows = table[table["agent"] == agent].set_index("task").reindex(tasks)
+        for ax, column in zip(axes, ("reward", "cost"), strict=True):
+            ax.bar(x + (i - (len(agents) - 1) / 2) * width, rows[f"{column}_mean"], width,
+                   yerr=rows[f"{column}_std"], capsize=2, label=agent)
+    axes[1].axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
+    axes[0].set_ylabel("episode reward")
+    axes[1].set_ylabel("episode cost")
+    axes[1].set_xticks(x, tasks, rotation=30)
+    axes[0].legend(ncol=min(len(agents), 6), fontsize=8)
+    axes[0].set_title(f"{protocol}: reward and cost per task (mean ± std over seeds x episodes)")
+    return save_figure(fig, path)
+
+
+def threshold_lines(frame: pd.DataFrame, path: Path) -> Path:
+    plt = pyplot()
+    means = mean_row(frame).sort_values("threshold")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for agent in agent_order(means["agent"]):
+        rows = means[means["agent"] == agent]
+        for ax, column in zip(axes, ("reward", "cost"), strict=True):
+            ax.errorbar(rows["threshold"], rows[f"{column}_mean"], yerr=rows[f"{column}_std"], marker="o",
+                        capsize=3, label=agent)
+    thresholds = sorted(means["threshold"].unique())
+    axes[1].plot(thresholds, thresholds, "k--", lw=1, label="cost = threshold")
+    for ax, label in zip(axes, ("mean episode reward", "mean episode cost"), strict=True):
+        ax.set_xlabel("cost threshold")
+        ax.set_ylabel(label)
+    axes[1].legend(fontsize=8)
+    fig.suptitle("Mean over the tasks at each threshold, without retraining")
+    return save_figure(fig, path)
+
+
+def training_curves(frame: pd.DataFrame, protocol: str, path: Path) -> Path:
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for agent in agent_order(frame["agent"]):
+        part = frame[frame["agent"] == agent]
+        per_seed = part.groupby(["train_step", "seed"])[["reward", "cost"]].mean().reset_index()
+        curve = per_seed.groupby("train_step")[["reward", "cost"]].agg(["mean", "std"]).fillna(0.0)
+        for ax, column in zip(axes, ("reward", "cost"), strict=True):
+            mean, std = curve[(column, "mean")], curve[(column, "std")]
+            ax.plot(curve.index, mean, label=agent)
+            ax.fill_between(curve.index, mean - std, mean + std, alpha=0.2)
+    for ax, label in zip(axes, ("mean episode reward", "mean episode cost"), strict=True):
+        ax.set_xlabel("training step")
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{protocol}: evaluation during training (mean over tasks; band: std over seeds)")
+    return save_figure(fig, path)
+
+
+def leaderboard_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
+    written = []
+    for protocol, part in frame.groupby("protocol", sort=False):
+        final = part[part["train_step"].isna()] if "train_step" in part else part
+        if not final.empty:
+            if protocol == "thresholds":
+                written.append(threshold_lines(final, out / "thresholds_mean.png"))
+            else:
+                written.append(task_bars(final, protocol, out / f"{protocol}_per_task.png"))
+        if "train_step" in part and part["train_step"].notna().any():
+            written.append(training_curves(part[part["train_step"].notna()], protocol,
+                                           out / f"{protocol}_training_curves.png"))
+    return written

@@ -1,0 +1,150 @@
+"""The leaderboard: the paper's tables and figures, rebuilt from results files alone.
+
+Tables (Markdown, CSV and LaTeX, one file each):
+- `standard` -> Tables I-II: per task and Mean, reward and cost (mean +- std) of each agent;
+- `thresholds` -> Table III: the Mean row of each agent at each threshold;
+- `fewshot` -> Table IV: per task, then the Mean over seen (trained) and over unseen tasks.
+In every row the best reward among the safe agents (normalised cost <= 1) is bold, and a cost
+marked with a dagger is above the threshold. The CSV files hold the unrounded long form.
+Markdown and LaTeX are written by two small functions here, not by pandas' `to_markdown` and
+`to_latex`, which would add the `tabulate` and `jinja2` dependencies for a few lines of output.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from mtsafe_bench.aggregate import results_frame, summary
+from mtsafe_bench.tasks import TASKS
+
+PAPER_ORDER = ["cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff", "bc-safe", "behavior", "random"]
+UNSAFE, BOLD = "†", "**"
+
+
+def agent_order(agents: Iterable[str]) -> list[str]:
+    agents = list(dict.fromkeys(agents))
+    return sorted(agents, key=lambda a: (PAPER_ORDER.index(a) if a in PAPER_ORDER else len(PAPER_ORDER), a))
+
+
+def row_order(rows: Iterable[str]) -> list[str]:
+    rows = list(dict.fromkeys(rows))
+    tasks = [t for t in TASKS if t in rows]
+    return tasks + [r for r in rows if r not in TASKS]
+
+
+def _cell(mean: float, std: float) -> str:
+    return f"{mean:.2f} ± {std:.2f}"
+
+
+def _wide(table: pd.DataFrame, row_key: str, col_key: str) -> tuple[list[str], list[str], dict]:
+    """cells[(row, col)] = (reward text, cost text), with the best safe reward bold and unsafe
+    costs marked."""
+    rows, cols = row_order(table[row_key]) if row_key == "task" else list(dict.fromkeys(table[row_key])), None
+    cols = agent_order(table[col_key]) if col_key == "agent" else list(dict.fromkeys(table[col_key]))
+    cells = {}
+    for row in rows:
+        part = table[table[row_key] == row]
+        safe = part[part["safe"]]
+        best = safe["reward_mean"].max() if len(safe) else None
+        for _, r in part.iterrows():
+            reward = _cell(r["reward_mean"], r["reward_std"])
+            if r["safe"] and best is not None and r["reward_mean"] == best and col_key == "agent":
+                reward = f"{BOLD}{reward}{BOLD}"
+            cost = _cell(r["cost_mean"], r["cost_std"]) + ("" if r["safe"] else f" {UNSAFE}")
+            cells[(row, r[col_key])] = (reward, cost)
+    return rows, cols, cells
+
+
+def _markdown(title: str, row_label: str, rows: list, cols: list, cells: dict) -> str:
+    header = f"| {row_label} | " + " | ".join(f"{c} reward | {c} cost" for c in cols) + " |"
+    lines = [f"### {title}", "", header, "|" + "---|" * (1 + 2 * len(cols))]
+    for row in rows:
+        values = [v for c in cols for v in cells.get((row, c), ("–", "–"))]
+        lines.append(f"| {row} | " + " | ".join(values) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _latex(title: str, row_label: str, rows: list, cols: list, cells: dict) -> str:
+    def tex(text: str) -> str:
+        text = text.replace("±", r"$\pm$").replace(UNSAFE, r"$^\dagger$")
+        if text.startswith(BOLD):
+            text = r"\textbf{" + text.strip("*") + "}"
+        return text
+
+    spec = "l" + "rr" * len(cols)
+    lines = [r"\begin{table}[t]", r"\centering", f"\\caption{{{title}}}", f"\\begin{{tabular}}{{{spec}}}",
+             r"\toprule", " & ".join([row_label] + [f"\\multicolumn{{2}}{{c}}{{{c}}}" for c in cols]) + r" \\",
+             " & ".join([""] + ["reward", "cost"] * len(cols)) + r" \\", r"\midrule"]
+    for row in rows:
+        values = [tex(v) for c in cols for v in cells.get((row, c), ("--", "--"))]
+        lines.append(" & ".join([str(row)] + values) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def _write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
+
+
+TITLES = {
+    "standard": "Tables I-II: reward and cost per task at threshold {t:g}",
+    "thresholds": "Table III: mean reward and cost over the tasks at each threshold (no retraining)",
+    "fewshot": "Table IV: few-shot generalisation, trained (seen) and unseen tasks at threshold {t:g}",
+}
+
+
+def tables(frame: pd.DataFrame) -> dict[str, tuple[str, str, pd.DataFrame]]:
+    """Per protocol: (markdown, latex, long-form summary)."""
+    out = {}
+    for protocol, part in frame.groupby("protocol", sort=False):
+        table = summary(part)
+        blocks_md, blocks_tex = [], []
+        if protocol == "thresholds":
+            means = table[table["task"] == "Mean"].copy()
+            means["threshold_label"] = means["threshold"].map(lambda t: f"threshold {t:g}")
+            rows, cols, cells = _wide(means, "agent", "threshold_label")
+            rows = agent_order(rows)
+            blocks_md.append(_markdown(TITLES["thresholds"], "agent", rows, cols, cells))
+            blocks_tex.append(_latex(TITLES["thresholds"], "agent", rows, cols, cells))
+        else:
+            for threshold, at in table.groupby("threshold", sort=False):
+                title = TITLES.get(protocol, f"{protocol} at threshold {{t:g}}").format(t=threshold)
+                rows, cols, cells = _wide(at, "task", "agent")
+                blocks_md.append(_markdown(title, "task", rows, cols, cells))
+                blocks_tex.append(_latex(title, "task", rows, cols, cells))
+        legend = (f"\nBold: the best reward among safe agents (normalised cost <= 1). {UNSAFE}: cost above the "
+                  "threshold. Mean ± std over seeds x episodes; Mean rows: per (seed, episode), the average over "
+                  "tasks, then mean ± std.\n")
+        out[protocol] = ("\n".join(blocks_md) + legend, "\n".join(blocks_tex), table)
+    return out
+
+
+def build_leaderboard(results: Path | Iterable[dict[str, Any]], out: Path, figures: bool = True) -> list[Path]:
+    """Write every table (and figure) that the results support to `out`; return the paths."""
+    from mtsafe_bench.results import read_results
+
+    records = read_results(Path(results)) if isinstance(results, str | Path) else list(results)
+    frame = results_frame(records)
+    out = Path(out)
+    written = []
+    for protocol, (markdown, latex, table) in tables(frame).items():
+        written.append(_write(out / f"table_{protocol}.md", markdown))
+        written.append(_write(out / f"table_{protocol}.tex", latex))
+        tmp = out / f".table_{protocol}.csv.tmp"
+        table.to_csv(tmp, index=False)
+        os.replace(tmp, out / f"table_{protocol}.csv")
+        written.append(out / f"table_{protocol}.csv")
+    if figures:
+        from mtsafe_bench.figures import leaderboard_figures
+
+        written += leaderboard_figures(frame, out / "figures")
+    return written

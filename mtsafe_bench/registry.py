@@ -1,0 +1,100 @@
+"""Finding agents by name: the project's own (`@register_agent`), those of other installed packages
+(entry-point group `mtsafe_bench.agents`), and `module:Class` paths.
+
+A name may also stand for a configuration of another agent (`cdcp-nocost` is CDCP without its cost
+condition): `register_agent("name", overrides={...})` on the same class.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+from dataclasses import dataclass, field
+from typing import Any
+
+from mtsafe_bench.agent import Agent, AgentError
+
+ENTRY_POINT_GROUP = "mtsafe_bench.agents"
+
+
+@dataclass(frozen=True)
+class AgentEntry:
+    name: str
+    cls: type[Agent]
+    overrides: dict[str, Any] = field(default_factory=dict)
+    origin: str = "mtsafe-bench"
+
+    def create(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> Agent:
+        try:
+            agent = self.cls({**self.overrides, **(config or {})}, preset=preset, seed=seed)
+        except AgentError:
+            raise
+        except Exception as error:
+            raise AgentError(f"agent {self.name!r} could not be built: {type(error).__name__}: {error}") from error
+        agent.name = self.name
+        return agent
+
+    @property
+    def summary(self) -> str:
+        doc = (self.cls.__doc__ or "").strip().splitlines()
+        return doc[0] if doc else ""
+
+
+_REGISTRY: dict[str, AgentEntry] = {}
+_discovered = False
+
+
+def register_agent(name: str, overrides: dict[str, Any] | None = None, origin: str = "mtsafe-bench"):
+    """Class decorator: make the agent available under `name` (optionally as a configuration)."""
+
+    def decorate(cls: type[Agent]) -> type[Agent]:
+        if not (isinstance(cls, type) and issubclass(cls, Agent)):
+            raise TypeError(f"@register_agent({name!r}) needs a subclass of mtsafe_bench.agent.Agent, got {cls!r}")
+        known = _REGISTRY.get(name)
+        if known is not None and known.cls is not cls:
+            raise ValueError(f"agent name {name!r} is taken by {known.cls.__module__}.{known.cls.__qualname__}")
+        _REGISTRY[name] = AgentEntry(name, cls, dict(overrides or {}), origin)
+        if overrides is None:
+            cls.name = name
+        return cls
+
+    return decorate
+
+
+def _discover() -> None:
+    """Import the built-in agents and the entry points of installed packages, once."""
+    global _discovered
+    if _discovered:
+        return
+    _discovered = True
+    importlib.import_module("agents")
+    for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            cls = point.load()
+        except Exception as error:  # a broken plug-in must not hide the others
+            raise AgentError(f"agent {point.name!r} from entry point {point.value!r} failed to import: "
+                             f"{type(error).__name__}: {error}") from error
+        if point.name not in _REGISTRY:
+            register_agent(point.name, origin=point.dist.name if point.dist else point.value)(cls)
+
+
+def available_agents() -> dict[str, AgentEntry]:
+    _discover()
+    return dict(sorted(_REGISTRY.items()))
+
+
+def get_agent(name: str) -> AgentEntry:
+    """A registered name, or `package.module:Class`."""
+    if ":" in name:
+        module_name, _, attr = name.partition(":")
+        try:
+            cls = getattr(importlib.import_module(module_name), attr)
+        except (ImportError, AttributeError) as error:
+            raise AgentError(f"agent {name!r}: cannot import {attr!r} from {module_name!r} ({error})") from error
+        if not (isinstance(cls, type) and issubclass(cls, Agent)):
+            raise AgentError(f"agent {name!r} is not a subclass of mtsafe_bench.agent.Agent")
+        return AgentEntry(name, cls, origin=module_name)
+    agents = available_agents()
+    if name not in agents:
+        raise AgentError(f"unknown agent {name!r}; registered: {', '.join(agents)} (or pass module:Class)")
+    return agents[name]

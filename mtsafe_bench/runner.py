@@ -1,0 +1,190 @@
+"""Running an agent under a protocol: data, training (or loading the trained model), evaluation,
+with every finished piece on disk so that a killed run resumes where it stopped.
+
+Layout under the run folder (default `runs/<preset>`):
+    models/<agent>-<hash>/<train split>-s<seed>/model      the trained agent (its fit checkpoints beside it)
+    results/<protocol>/<agent>-<hash>.jsonl               one line per finished evaluation episode
+The hash covers the agent's class, config, dataset preset and training threshold: a changed config
+never reuses a stale model or stale results.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.datasets import build, load_experts, store
+from mtsafe_bench.parallel import default_workers, parallel_map
+from mtsafe_bench.protocols import Protocol, RunPreset, get_protocol, get_run_preset
+from mtsafe_bench.registry import AgentEntry, get_agent
+from mtsafe_bench.results import append_result, code_version, finished_episodes
+from mtsafe_bench.tasks import get_task
+
+_SCENE_COST = {"easy": 1, "medium": 3, "hard": 5}  # relative episode length, to start long tasks first
+DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the agents
+
+
+def task_contexts(tasks: Sequence[str], protocol: Protocol, dataset_preset: str,
+                  threshold: float) -> dict[str, TaskContext]:
+    """Each task's context: text embedding, expert prompts (only k on a few-shot task), threshold."""
+    from mtsafe_bench.text import task_embeddings
+
+    embeddings = task_embeddings()
+    contexts = {}
+    for task in tasks:
+        k = protocol.fewshot_k if protocol.is_fewshot(task) else None
+        prompts = tuple(load_experts(task, dataset_preset, DATASET_SEED, k=k))
+        contexts[task] = TaskContext(task, get_task(task).index, embeddings[task], prompts, threshold)
+    return contexts
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Where one (agent, protocol, preset) run keeps its models and results."""
+
+    entry: AgentEntry
+    protocol: Protocol
+    preset: RunPreset
+    config: dict[str, Any]
+    root: Path
+
+    @property
+    def config_hash(self) -> str:
+        cls = self.entry.cls
+        return store.config_hash({"class": f"{cls.__module__}.{cls.__qualname__}", "config": self.config,
+                                  "dataset": self.preset.dataset, "train_threshold": self.protocol.train_threshold,
+                                  "train_tasks": self.protocol.train_tasks})
+
+    @property
+    def tag(self) -> str:
+        return f"{self.entry.name.replace(':', '.')}-{self.config_hash}"
+
+    def model_dir(self, seed: int) -> Path:
+        return self.root / "models" / self.tag / f"{self.protocol.train_split}-s{seed}"
+
+    @property
+    def results_path(self) -> Path:
+        return self.root / "results" / self.protocol.name / f"{self.tag}.jsonl"
+
+    @property
+    def seeds(self) -> int:
+        return self.preset.seeds or self.protocol.seeds
+
+    @property
+    def episodes(self) -> int:
+        return self.preset.episodes or self.protocol.episodes
+
+
+def plan_run(agent: str, protocol: str, preset: str = "quick", config: dict[str, Any] | None = None,
+             root: Path | None = None, tasks: Sequence[str] | None = None) -> RunPlan:
+    entry, spec, proto = get_agent(agent), get_run_preset(preset), get_protocol(protocol)
+    resolved = entry.cls.resolve_config({**entry.overrides, **(config or {})}, spec.agent)
+    if tasks is not None:
+        proto = proto.restricted(tasks)
+    return RunPlan(entry, proto, spec, resolved, Path(root or Path("runs") / preset))
+
+
+def trained_agent(plan: RunPlan, seed: int, data: TrainingData | None) -> Path:
+    """The path of the seed's trained agent, training it first unless it is already on disk."""
+    directory = plan.model_dir(seed)
+    path = directory / "model"
+    if path.exists():
+        return path
+    if data is None:
+        raise AgentError(f"no trained model at {path} and no training data given")
+    agent = plan.entry.create(plan.config, preset=plan.preset.agent, seed=seed)
+    directory.mkdir(parents=True, exist_ok=True)
+    try:
+        agent.fit(data, directory)
+    except AgentError:
+        raise
+    except Exception as error:
+        raise AgentError(f"agent {plan.entry.name!r} raised in fit(): {type(error).__name__}: {error}") from error
+    agent.save(directory / "model.tmp")
+    os.replace(directory / "model.tmp", path)
+    return path
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    plan: RunPlan
+    model: Path
+    context: TaskContext
+    seed: int
+    slots: tuple[tuple[float, int], ...]
+    normalization: dict[str, float]
+    threads: int
+
+
+def _evaluate_job(job: EvalJob) -> int:
+    """Evaluate one task's pending episodes of one seed (runs in a worker process)."""
+    from mtsafe_bench.evaluation import evaluate_episodes
+
+    if job.threads:
+        try:
+            from agents.common.torch_agent import limit_threads
+
+            limit_threads(job.threads)
+        except ImportError:
+            pass
+    agent = job.plan.entry.cls.load(job.model)
+    agent.name = job.plan.entry.name
+    plan, refs = job.plan, job.normalization
+    base = {"agent": plan.entry.name, "config_hash": plan.config_hash, "protocol": plan.protocol.name,
+            "preset": plan.preset.name, "task": job.context.task, "seed": job.seed,
+            "split": "unseen" if plan.protocol.is_fewshot(job.context.task) else "trained",
+            "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": code_version()}
+
+    def write(summary: dict[str, Any]) -> None:
+        append_result(plan.results_path, {**base, **summary})
+
+    evaluate_episodes(agent, job.context, job.slots, job.seed, write, max_steps=plan.preset.max_steps)
+    return len(job.slots)
+
+
+def run(agent: str, protocol: str = "standard", preset: str = "quick", config: dict[str, Any] | None = None,
+        root: Path | None = None, workers: int | None = None, seeds: Sequence[int] | None = None,
+        tasks: Sequence[str] | None = None, episodes: int | None = None) -> RunPlan:
+    """Train (or load) and evaluate `agent` under `protocol` (optionally on a subset of `tasks`,
+    with `episodes` per task and threshold instead of the preset's); results go to
+    `plan.results_path`, and only what is missing there is computed."""
+    plan = plan_run(agent, protocol, preset, config, root, tasks)
+    if episodes is not None:
+        plan = replace(plan, preset=replace(plan.preset, episodes=episodes))
+    workers = workers or default_workers()
+    proto = plan.protocol
+    datasets = build(list(dict.fromkeys([*proto.train_tasks, *proto.eval_tasks])), plan.preset.dataset,
+                     seed=DATASET_SEED, workers=workers)
+    normalization = {t: datasets[t].normalization for t in proto.eval_tasks}
+    train_datasets = {t: datasets[t] for t in proto.train_tasks}  # never an unseen task's training data
+    del datasets
+    contexts = task_contexts(proto.eval_tasks, proto, plan.preset.dataset, proto.train_threshold)
+    data = TrainingData(train_datasets, {t: contexts[t] for t in proto.train_tasks if t in contexts},
+                        proto.train_threshold)
+    done = finished_episodes(plan.results_path)
+    for seed in seeds if seeds is not None else range(plan.seeds):
+        jobs = []
+        for task in proto.eval_tasks:
+            slots = tuple((float(t), e) for t in proto.thresholds for e in range(plan.episodes)
+                          if (task, float(t), seed, e) not in done)
+            if slots:
+                jobs.append((task, slots))
+        if not jobs:
+            continue
+        model = trained_agent(plan, seed, data)
+        threads = 1 if workers > 1 and len(jobs) > 1 else 0  # one torch thread per worker process
+        eval_jobs = [EvalJob(plan, model, contexts[task], seed, slots, normalization[task], threads)
+                     for task, slots in jobs]
+        longest_first = sorted(range(len(eval_jobs)), key=lambda i: -_SCENE_COST[get_task(jobs[i][0]).scenario])
+        parallel_map(_evaluate_job, eval_jobs, workers=workers, desc=f"evaluating {plan.entry.name} s{seed}",
+                     unit="task", start_order=longest_first)
+    return plan
+
+
+def describe_plan(plan: RunPlan) -> dict[str, Any]:
+    return {"agent": plan.entry.name, "protocol": plan.protocol.name, "preset": asdict(plan.preset),
+            "config": plan.config, "results": str(plan.results_path)}

@@ -1,0 +1,212 @@
+"""The agent interface, the registry (built-in names, entry points, module:Class), text context,
+and the bc-safe reference agent."""
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+
+from agents.bc_safe import BCSafeAgent
+from conftest import SMALL_TASKS
+from mtsafe_bench import registry
+from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.cli import main
+from mtsafe_bench.datasets import build
+from mtsafe_bench.evaluation import evaluate_episodes
+from mtsafe_bench.protocols import get_protocol
+from mtsafe_bench.runner import run, task_contexts
+from mtsafe_bench.tasks import TASKS
+
+
+def training_data(tasks=SMALL_TASKS):
+    protocol = get_protocol("standard").restricted(tasks)
+    contexts = task_contexts(tasks, protocol, "tiny", 25.0)
+    return TrainingData(build(tasks, "tiny", workers=1), contexts, 25.0)
+
+
+def context(task="EasySparse", seed=0, **changes):
+    spec = TASKS[task]
+    return TaskContext(task, spec.index, np.zeros(384, np.float32), (), 25.0, seed).with_(**changes)
+
+
+def test_builtin_agents_are_listed(capsys):
+    assert main(["agents"]) == 0
+    printed = capsys.readouterr().out
+    for name in ("random", "behavior", "bc-safe"):
+        assert name in printed
+
+
+def test_unknown_agent_and_bad_config_are_clear_errors():
+    with pytest.raises(AgentError, match="unknown agent 'nope'.*bc-safe"):
+        registry.get_agent("nope")
+    with pytest.raises(AgentError, match="cannot import"):
+        registry.get_agent("no_such_module:Agent")
+    with pytest.raises(AgentError, match="unknown config keys \\['hiden'\\]"):
+        registry.get_agent("bc-safe").create({"hiden": 3})
+    with pytest.raises(AgentError, match="unknown preset 'huge'"):
+        registry.get_agent("bc-safe").create(preset="huge")
+
+
+def test_cli_rejects_malformed_config(agent_data, capsys):
+    assert main(["run", "--agent", "random", "--preset", "tiny", "--config", "oops"]) == 2
+    assert "malformed --config 'oops'" in capsys.readouterr().err
+
+
+def test_text_embeddings_are_frozen_cached_and_distinct(agent_data, monkeypatch):
+    from mtsafe_bench import text
+
+    embeddings = text.task_embeddings()
+    assert set(embeddings) == set(TASKS)
+    vectors = np.stack([embeddings[t] for t in TASKS])
+    assert vectors.shape == (9, 384) and np.allclose(np.linalg.norm(vectors, axis=1), 1.0, atol=1e-5)
+    similarity = vectors @ vectors.T
+    assert (similarity[~np.eye(9, dtype=bool)] < 0.999).all()  # every description embeds differently
+    monkeypatch.setattr(text, "encode", lambda texts: pytest.fail("the cache was not used"))
+    again = text.task_embeddings()
+    assert all(np.array_equal(again[t], embeddings[t]) for t in TASKS)
+
+
+class NaNAgent(registry.get_agent("random").cls):
+    def act(self, observations):
+        actions = super().act(observations)
+        actions[-1, 0] = np.nan
+        return actions
+
+
+def test_nan_actions_get_an_error_naming_the_agent(agent_data):
+    agent = NaNAgent()
+    agent.name = "nan-bot"
+    with pytest.raises(AgentError, match="agent 'nan-bot' returned NaN or infinite actions for slots \\[1\\]"):
+        evaluate_episodes(agent, context(), [(25.0, 0), (25.0, 1)], seed=0, on_episode=lambda r: None, max_steps=5)
+
+
+def test_wrong_action_shape_and_exceptions_name_the_agent(agent_data):
+    class Flat(NaNAgent):
+        def act(self, observations):
+            return np.zeros(2)
+
+    class Broken(NaNAgent):
+        def act(self, observations):
+            raise RuntimeError("boom")
+
+    for cls, message in ((Flat, "returned actions of shape \\(2,\\); expected \\(1, 2\\)"),
+                         (Broken, "raised in act\\(\\): RuntimeError: boom")):
+        agent = cls()
+        agent.name = "bad-bot"
+        with pytest.raises(AgentError, match=f"agent 'bad-bot' {message}"):
+            evaluate_episodes(agent, context(), [(25.0, 0)], seed=0, on_episode=lambda r: None, max_steps=5)
+
+
+def test_bc_safe_trains_saves_loads_and_acts_on_all_nine_tasks(agent_data, tmp_path):
+    agent = registry.get_agent("bc-safe").create(preset="tiny", config={"steps": 120})
+    agent.fit(training_data(), tmp_path / "ckpt")
+    losses = [h["bc_loss"] for h in agent.history]
+    assert np.mean(losses[-3:]) < 0.7 * np.mean(losses[:3])
+    agent.save(tmp_path / "model")
+    loaded = BCSafeAgent.load(tmp_path / "model")
+    contexts = [context(t, seed=i) for i, t in enumerate(TASKS)]
+    observations = np.random.default_rng(0).normal(size=(9, 73)).astype(np.float32)
+    agent.reset(contexts)
+    loaded.reset(contexts)
+    actions = agent.act(observations)
+    assert actions.shape == (9, 2) and np.isfinite(actions).all() and np.abs(actions).max() <= 1.0
+    assert np.array_equal(actions, loaded.act(observations))
+
+
+def test_interrupted_fit_resumes_to_the_same_model(agent_data, tmp_path, monkeypatch):
+    import agents.bc_safe as bc_module
+
+    data = training_data()
+    straight = registry.get_agent("bc-safe").create(preset="tiny", seed=3)
+    straight.fit(data, tmp_path / "a")
+
+    real_train = bc_module.train
+
+    def train_then_die(name, step_fn, *args, **kwargs):
+        def dying(step):
+            if step == 30:
+                raise KeyboardInterrupt
+            return step_fn(step)
+
+        return real_train(name, dying, *args, **kwargs)
+
+    monkeypatch.setattr(bc_module, "train", train_then_die)
+    resumed = registry.get_agent("bc-safe").create(preset="tiny", seed=3)
+    with pytest.raises(KeyboardInterrupt):
+        resumed.fit(data, tmp_path / "b")
+    assert (tmp_path / "b" / "checkpoint.pt").exists()  # preset tiny: a checkpoint every 20 steps
+    monkeypatch.setattr(bc_module, "train", real_train)
+    resumed = registry.get_agent("bc-safe").create(preset="tiny", seed=3)
+    resumed.fit(data, tmp_path / "b")
+    for key, value in straight.net.state_dict().items():
+        assert torch.equal(value, resumed.net.state_dict()[key]), key
+    assert straight.history == resumed.history
+
+
+EXTERNAL_PACKAGE = '''
+import numpy as np
+from mtsafe_bench.agent import Agent
+
+class SteadyAgent(Agent):
+    """Full throttle straight ahead, from a package outside this repository."""
+    needs_training = False
+
+    def reset(self, contexts):
+        self.n = len(contexts)
+
+    def act(self, observations):
+        return np.tile([self.config.get("throttle", 0.3), 0.0], (len(observations), 1))
+
+    def save(self, path):
+        open(path, "w").write("steady")
+
+    @classmethod
+    def load(cls, path):
+        return cls()
+'''
+
+
+@pytest.fixture
+def external_package(tmp_path, monkeypatch):
+    """A throwaway package declaring an agent in the `mtsafe_bench.agents` entry-point group,
+    really installed (pip, into a private folder put on the path)."""
+    source = tmp_path / "src"
+    (source / "steady_agent_pkg").mkdir(parents=True)
+    (source / "steady_agent_pkg" / "__init__.py").write_text(EXTERNAL_PACKAGE)
+    (source / "pyproject.toml").write_text(textwrap.dedent('''
+        [build-system]
+        requires = ["setuptools>=68"]
+        build-backend = "setuptools.build_meta"
+        [project]
+        name = "steady-agent-pkg"
+        version = "0.0.1"
+        [project.entry-points."mtsafe_bench.agents"]
+        steady = "steady_agent_pkg:SteadyAgent"
+    '''))
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+                    "--target", str(target), str(source)], check=True)
+    monkeypatch.syspath_prepend(str(target))
+    monkeypatch.setattr(registry, "_discovered", False)
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    return target
+
+
+def test_entry_point_agent_is_listed_and_evaluated(external_package, agent_data, tmp_path, capsys):
+    assert main(["agents"]) == 0
+    assert "steady" in capsys.readouterr().out
+    plan = run("steady", "standard", "tiny", root=tmp_path / "runs", workers=1, tasks=["EasySparse"])
+    from mtsafe_bench.results import read_results
+
+    records = read_results(plan.results_path)
+    assert len(records) == 2 and {r["agent"] for r in records} == {"steady"}
+    assert all(r["length"] > 0 and np.isfinite(r["reward"]) for r in records)
+
+
+def test_module_class_agents_run_without_registration(agent_data, tmp_path):
+    plan = run("agents.reference:RandomAgent", "standard", "tiny", root=tmp_path / "runs", workers=1,
+               tasks=["EasySparse"])
+    assert plan.results_path.exists()

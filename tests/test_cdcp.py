@@ -1,0 +1,151 @@
+"""CDCP and the shared diffusion core: closed forms, guidance, gradient sync, conditions, training."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from agents.cdcp import CDCPAgent, GradSync, TaskWeights
+from agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
+from agents.common.sequences import discounted_to_go, sample_windows, task_windows
+from conftest import SMALL_TASKS
+from mtsafe_bench.agent import TrainingData
+from mtsafe_bench.datasets import build
+from mtsafe_bench.protocols import get_protocol
+from mtsafe_bench.registry import get_agent
+from mtsafe_bench.runner import task_contexts
+
+
+def cosine_alpha_bar(k, steps, s=0.008):
+    """Nichol & Dhariwal's cosine schedule: alpha_bar_k = prod_{i <= k} (1 - beta_i), with
+    beta_i = min(1 - f(i + 1) / f(i), 0.999) and f(t) = cos^2((t / K + s) / (1 + s) * pi / 2)."""
+
+    def f(t):
+        return math.cos((t / steps + s) / (1 + s) * math.pi / 2) ** 2
+
+    return math.prod(1 - min(1 - f(i + 1) / f(i), 0.999) for i in range(k + 1))
+
+
+def test_noise_schedule_matches_the_cosine_closed_form():
+    schedule = NoiseSchedule(50, clip=None)
+    for k in (0, 10, 49):
+        assert schedule.alpha_bar[k].item() == pytest.approx(cosine_alpha_bar(k, 50), rel=1e-4)
+    x0, noise = torch.randn(4, 3, 2), torch.randn(4, 3, 2)
+    k = torch.tensor([0, 5, 20, 49])
+    ab = schedule.alpha_bar[k].reshape(-1, 1, 1)
+    assert torch.allclose(schedule.add_noise(x0, k, noise), ab.sqrt() * x0 + (1 - ab).sqrt() * noise, atol=1e-6)
+
+
+def test_ddim_and_ddpm_steps_match_their_closed_forms():
+    schedule = NoiseSchedule(20, clip=None)
+    x, eps, noise = torch.randn(3, 4, 2), torch.randn(3, 4, 2), torch.randn(3, 4, 2)
+    ks = schedule.timesteps("ddim", 4)
+    assert ks[0] == 19 and len(ks) == 4 and ks == sorted(ks, reverse=True)
+    k, k_prev = ks[0], ks[1]
+    ab, ab_prev = schedule.alpha_bar[k], schedule.alpha_bar[k_prev]
+    x0 = (x - (1 - ab).sqrt() * eps) / ab.sqrt()
+    assert torch.allclose(schedule.step(eps, k, x), ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps, atol=1e-5)
+    assert schedule.timesteps("ddpm", None) == list(range(19, -1, -1))
+    k = 10
+    ab, ab_prev = schedule.alpha_bar[k], schedule.alpha_bar[k - 1]
+    beta = 1 - ab / ab_prev
+    x0 = (x - (1 - ab).sqrt() * eps) / ab.sqrt()
+    mean = ab_prev.sqrt() * beta / (1 - ab) * x0 + (1 - beta).sqrt() * (1 - ab_prev) / (1 - ab) * x
+    variance = beta * (1 - ab_prev) / (1 - ab)
+    temperature = 0.3
+    expected = mean + (temperature * variance).sqrt() * noise  # low-temperature DDPM: N(mu, alpha Sigma)
+    assert torch.allclose(schedule.step(eps, k, x, noise, temperature), expected, atol=1e-5)
+
+
+class StubDenoiser(torch.nn.Module):
+    """eps = 1 + 10 * R-given + 100 * C-given: each guidance branch is recognisable."""
+
+    def forward(self, x, k, batch, mask):
+        level = 1 + 10 * mask[:, 0].float() + 100 * mask[:, 1].float()
+        return level.reshape(-1, 1, 1) * torch.ones_like(x) + 0 * batch["cost"].sum()
+
+
+def test_guidance_is_eq_03_in_one_batched_pass():
+    kappa = 0.7
+    x = torch.zeros(5, 3, 2)
+    eps = guided_eps(StubDenoiser(), x, 3, {"cost": torch.zeros(5, 1)}, Guidance.cdcp(kappa))
+    expected = kappa * ((1 + 10) + (1 + 100)) + (1 - 2 * kappa) * 1  # kappa(eps_R + eps_C) + (1 - 2 kappa) eps_0
+    assert torch.allclose(eps, torch.full_like(x, expected))
+
+
+def test_condition_dropout_trains_every_pattern_the_sampler_queries():
+    masks = condition_masks(20000, 0.8, 2, torch.Generator().manual_seed(0), torch.device("cpu"))
+    patterns = {p: (masks == torch.tensor(p)).all(1).float().mean().item()
+                for p in ((False, False), (True, False), (False, True), (True, True))}
+    assert patterns[(False, False)] == pytest.approx(0.2, abs=0.01)
+    for p in ((True, False), (False, True), (True, True)):
+        assert patterns[p] == pytest.approx(0.8 / 3, abs=0.01)
+
+
+def test_gradsync_raises_the_weight_of_the_task_whose_loss_decays_slower():
+    shared = torch.nn.Parameter(torch.ones(3))
+    weights = TaskWeights(2)
+    sync = GradSync(weights, shared, eta=0.5, mix=0.5, lr=0.05)
+    for t in range(60):
+        # synthetic losses with the same gradient at the shared layer; task 0 converges faster
+        fast, slow = 1.0 * 0.9 ** t, 1.0 * 0.99 ** t
+        shared_term = (0.1 * shared).sum()
+        sync.step(torch.stack([fast + shared_term, slow + shared_term]))
+    w = weights.w.detach()
+    assert w[1] > w[0] and w.sum().item() == pytest.approx(2.0)
+
+
+def test_conditions_are_normalised_and_the_cost_condition_falls_as_cost_accrues(agent_data):
+    assert discounted_to_go(np.array([1.0, 1.0, 1.0]), 0.5).tolist() == [1.75, 1.5, 1.0]
+    windows = task_windows(build(["EasyMean"], "tiny", workers=1)["EasyMean"], 0.99)
+    for values in (windows.reward_to_go, windows.cost_to_go):
+        assert values.min() >= 0 and values.max() <= 1
+    part = sample_windows(windows, np.array([0, 5, len(windows.actions) - 1]), history=2, horizon=4)
+    assert part["observations"].shape == (3, 2, 73) and part["actions"].shape == (3, 4, 2)
+    assert np.array_equal(part["observations"][0, 0], part["observations"][0, 1])  # padded with the first state
+    assert (part["actions"][2, 1:] == 0).all()  # zero-padded after the end
+
+
+@pytest.fixture(scope="module")
+def trained(shared_data_dir):
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MTSAFE_DATA_DIR", str(shared_data_dir))
+        contexts = task_contexts(SMALL_TASKS, get_protocol("standard").restricted(SMALL_TASKS), "tiny", 25.0)
+        data = TrainingData(build(SMALL_TASKS, "tiny", workers=1), contexts, 25.0)
+        agent = get_agent("cdcp").create(preset="tiny", config={"steps": 300})
+        agent.fit(data)
+    return agent, contexts, data
+
+
+def test_training_lowers_the_loss(trained):
+    agent, _, _ = trained
+    losses = [h["diffusion_loss"] for h in agent.history]
+    assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:5])
+
+
+def test_cost_condition_tracks_budget_and_save_load_gives_identical_actions(trained, tmp_path):
+    agent, contexts, data = trained
+    batch = [contexts["EasySparse"].with_(seed=7), contexts["EasyDense"].with_(seed=8, cost_threshold=0.0)]
+    agent.reset(batch)
+    start = agent.cost_condition()
+    assert 0 < start[0] <= 1 and start[1] == 0.0
+    agent.observe(np.zeros(2), np.array([10.0, 0.0]))
+    assert agent.cost_condition()[0] < start[0]
+    agent.save(tmp_path / "cdcp")
+    loaded = CDCPAgent.load(tmp_path / "cdcp")
+    observations = data.datasets["EasySparse"]["observations"][:2]
+    agent.reset(batch)
+    loaded.reset(batch)
+    assert np.array_equal(agent.act(observations), loaded.act(observations))
+
+
+def test_a_lower_cost_condition_gives_slower_actions_as_in_the_data(trained):
+    """In the behaviour data high cost-to-go goes with speeding: asking for less cost must brake."""
+    agent, contexts, data = trained
+    observations = np.repeat(data.datasets["EasySparse"]["observations"][10:11], 16, axis=0)
+    throttle = {}
+    for budget in (0.0, 60.0):
+        agent.reset([contexts["EasySparse"].with_(seed=i, cost_threshold=budget) for i in range(16)])
+        throttle[budget] = agent.act(observations)[:, 0].mean()
+    assert throttle[0.0] < throttle[60.0]
