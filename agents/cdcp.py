@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,20 +34,50 @@ from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.registry import register_agent
 from mtsafe_bench.tasks import get_task
 
-PAPER = {
-    "width": 256, "layers": 4, "heads": 2, "inner": 1024, "dropout": 0.1, "diffusion_steps": 200, "horizon": 32,
-    "history": 2, "prompt_pairs": 20, "keep_conditions": 0.8, "batch_per_task": 64, "lr": 2e-4, "gamma": 0.99,
-    "gradsync": True, "gradsync_eta": 0.12, "gradsync_lambda": 0.5, "gradsync_lr": 2e-4, "use_cost": True,
-    "use_prompt": True, "kappa": 0.6, "temperature": 0.5, "eta_reward": 0.9, "eta_cost": 0.9, "sampler": "ddpm",
-    "sampling_steps": 200, "replan_every": 1, "steps": 200_000, "checkpoint_every": 5000, "device": "auto",
-}
-CPU = {**PAPER, "width": 128, "layers": 3, "inner": 512, "diffusion_steps": 100, "horizon": 8, "prompt_pairs": 5,
-       "batch_per_task": 16, "lr": 5e-4, "gradsync_lr": 5e-4, "sampler": "ddim", "sampling_steps": 5,
-       "steps": 10_000, "checkpoint_every": 1000, "device": "cpu"}
-QUICK = {**CPU, "width": 64, "layers": 2, "inner": 256, "horizon": 8, "prompt_pairs": 4, "batch_per_task": 8,
-         "steps": 1500, "checkpoint_every": 500, "sampling_steps": 3}
-TINY = {**QUICK, "width": 32, "layers": 1, "inner": 64, "diffusion_steps": 20, "horizon": 4, "prompt_pairs": 3,
-        "batch_per_task": 4, "lr": 2e-3, "steps": 40, "checkpoint_every": 20, "sampling_steps": 2}
+
+@dataclass(frozen=True)
+class CDCPConfig:
+    """CDCP's hyper-parameters; the defaults are the paper's table (the `paper` preset)."""
+
+    width: int = 256  # d: the embedding MLPs are [input, d, 2d, d] = [., 256, 512, 256]
+    layers: int = 4  # GPT-2 n_layer
+    heads: int = 2  # n_head
+    inner: int = 1024  # n_inner
+    dropout: float = 0.1  # resid_pdrop = attn_pdrop (and embd_pdrop)
+    diffusion_steps: int = 200  # K
+    horizon: int = 32  # h
+    history: int = 2  # l
+    prompt_pairs: int = 20  # chi
+    keep_conditions: float = 0.8  # p_beta
+    batch_per_task: int = 64  # batch_size, per task (Algorithm 1 samples each task)
+    lr: float = 2e-4  # lambda
+    gamma: float = 0.99
+    gradsync: bool = True
+    gradsync_eta: float = 0.12  # eta of Eq. 11
+    gradsync_lambda: float = 0.5  # lambda_L of Eq. 09 (not given in the paper)
+    gradsync_lr: float = 2e-4  # Adam step size for W
+    use_cost: bool = True  # False: the cdcp-nocost ablation
+    use_prompt: bool = True  # False: the cdcp-noprompt ablation
+    kappa: float = 0.6  # guidance scale of Eq. 03 (not given in the paper)
+    temperature: float = 0.5  # alpha, low-temperature DDPM sampling
+    eta_reward: float = 0.9  # eta_R
+    eta_cost: float = 0.9  # eta_C
+    sampler: str = "ddpm"  # ddpm (all K steps) or ddim
+    sampling_steps: int = 200  # DDIM steps (ignored by ddpm)
+    replan_every: int = 1  # action chunking: execute this many actions of each plan
+    steps: int = 200_000  # gradient steps
+    checkpoint_every: int = 5000
+    device: str = "auto"
+
+
+PAPER = CDCPConfig()
+CPU = replace(PAPER, width=128, layers=3, inner=512, diffusion_steps=100, horizon=8, prompt_pairs=5,
+              batch_per_task=16, lr=5e-4, gradsync_lr=5e-4, sampler="ddim", sampling_steps=5, steps=10_000,
+              checkpoint_every=1000, device="cpu")
+QUICK = replace(CPU, width=64, layers=2, inner=256, prompt_pairs=4, batch_per_task=8, steps=1500,
+                checkpoint_every=500, sampling_steps=3)
+TINY = replace(QUICK, width=32, layers=1, inner=64, diffusion_steps=20, horizon=4, prompt_pairs=3, batch_per_task=4,
+               lr=2e-3, steps=40, checkpoint_every=20, sampling_steps=2)
 
 
 def sinusoidal(k: torch.Tensor, dim: int) -> torch.Tensor:
@@ -155,7 +186,8 @@ class GradSync:
 class CDCPAgent(TorchAgent):
     """CDCP: conditional diffusion over action sequences with text + trajectory prompts."""
 
-    PRESETS = {"tiny": TINY, "quick": QUICK, "cpu": CPU, "paper": PAPER}
+    PRESETS = {name: asdict(preset) for name, preset in
+               (("tiny", TINY), ("quick", QUICK), ("cpu", CPU), ("paper", PAPER))}
 
     def conditions(self) -> int:
         return 2 if self.config["use_cost"] else 1
