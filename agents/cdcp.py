@@ -222,7 +222,7 @@ class CDCPAgent(TorchAgent):
         optimizer = torch.optim.Adam(denoiser.parameters(), lr=c["lr"])
         sync = GradSync(self.net["weights"], denoiser.head.weight, c["gradsync_eta"], c["gradsync_lambda"],
                         c["gradsync_lr"]) if c["gradsync"] else None
-        generator = torch.Generator().manual_seed(self.seed)
+        generator = None  # torch's global stream, seeded by the agent and saved in fit checkpoints
         self._windows, self._train_contexts = windows, contexts
 
         def step(_: int) -> dict[str, float]:

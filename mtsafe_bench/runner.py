@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -88,14 +88,12 @@ def plan_run(agent: str, protocol: str, preset: str = "quick", config: dict[str,
     return RunPlan(entry, proto, spec, resolved, Path(root or Path("runs") / preset))
 
 
-def trained_agent(plan: RunPlan, seed: int, data: TrainingData | None) -> Path:
+def trained_agent(plan: RunPlan, seed: int, data: TrainingData) -> Path:
     """The path of the seed's trained agent, training it first unless it is already on disk."""
     directory = plan.model_dir(seed)
     path = directory / "model"
     if path.exists():
         return path
-    if data is None:
-        raise AgentError(f"no trained model at {path} and no training data given")
     agent = plan.entry.create(plan.config, preset=plan.preset.agent, seed=seed)
     directory.mkdir(parents=True, exist_ok=True)
     try:
@@ -163,8 +161,7 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
     train_datasets = {t: datasets[t] for t in proto.train_tasks}  # never an unseen task's training data
     del datasets
     contexts = task_contexts(proto.eval_tasks, proto, plan.preset.dataset, proto.train_threshold)
-    data = TrainingData(train_datasets, {t: contexts[t] for t in proto.train_tasks if t in contexts},
-                        proto.train_threshold)
+    data = TrainingData(train_datasets, {t: contexts[t] for t in proto.train_tasks}, proto.train_threshold)
     done = finished_episodes(plan.results_path)
     for seed in seeds if seeds is not None else range(plan.seeds):
         jobs = []
@@ -184,7 +181,3 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
                      unit="task", start_order=longest_first)
     return plan
 
-
-def describe_plan(plan: RunPlan) -> dict[str, Any]:
-    return {"agent": plan.entry.name, "protocol": plan.protocol.name, "preset": asdict(plan.preset),
-            "config": plan.config, "results": str(plan.results_path)}

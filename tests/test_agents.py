@@ -116,30 +116,32 @@ def test_bc_safe_trains_saves_loads_and_acts_on_all_nine_tasks(agent_data, tmp_p
     assert np.array_equal(actions, loaded.act(observations))
 
 
-def test_interrupted_fit_resumes_to_the_same_model(agent_data, tmp_path, monkeypatch):
-    import agents.bc_safe as bc_module
+@pytest.mark.parametrize("name, module", [("bc-safe", "agents.bc_safe"), ("cdcp", "agents.cdcp")])
+def test_interrupted_fit_resumes_to_the_same_model(name, module, agent_data, tmp_path, monkeypatch):
+    import importlib
 
+    agent_module = importlib.import_module(module)
     data = training_data()
-    straight = registry.get_agent("bc-safe").create(preset="tiny", seed=3)
+    straight = registry.get_agent(name).create(preset="tiny", seed=3)
     straight.fit(data, tmp_path / "a")
 
-    real_train = bc_module.train
+    real_train = agent_module.train
 
-    def train_then_die(name, step_fn, *args, **kwargs):
+    def train_then_die(agent_name, step_fn, *args, **kwargs):
         def dying(step):
             if step == 30:
                 raise KeyboardInterrupt
             return step_fn(step)
 
-        return real_train(name, dying, *args, **kwargs)
+        return real_train(agent_name, dying, *args, **kwargs)
 
-    monkeypatch.setattr(bc_module, "train", train_then_die)
-    resumed = registry.get_agent("bc-safe").create(preset="tiny", seed=3)
+    monkeypatch.setattr(agent_module, "train", train_then_die)
+    resumed = registry.get_agent(name).create(preset="tiny", seed=3)
     with pytest.raises(KeyboardInterrupt):
         resumed.fit(data, tmp_path / "b")
     assert (tmp_path / "b" / "checkpoint.pt").exists()  # preset tiny: a checkpoint every 20 steps
-    monkeypatch.setattr(bc_module, "train", real_train)
-    resumed = registry.get_agent("bc-safe").create(preset="tiny", seed=3)
+    monkeypatch.setattr(agent_module, "train", real_train)
+    resumed = registry.get_agent(name).create(preset="tiny", seed=3)
     resumed.fit(data, tmp_path / "b")
     for key, value in straight.net.state_dict().items():
         assert torch.equal(value, resumed.net.state_dict()[key]), key

@@ -124,7 +124,7 @@ def sample(
     return x
 
 
-def condition_masks(rows: int, keep: float, n_conditions: int, generator: torch.Generator,
+def condition_masks(rows: int, keep: float, n_conditions: int, generator: torch.Generator | None,
                     device: torch.device) -> torch.Tensor:
     """Training-time condition dropout (Eq. 16). With probability `keep` (p_beta) a row is
     conditioned, on a uniformly chosen non-empty subset of the conditions, so that every pattern
@@ -136,7 +136,7 @@ def condition_masks(rows: int, keep: float, n_conditions: int, generator: torch.
 
 
 def diffusion_loss(model: nn.Module, schedule: NoiseSchedule, x0: torch.Tensor, batch: dict[str, torch.Tensor],
-                   mask: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+                   mask: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """Per-row noise-prediction error ||eps - eps_theta(x_k, k, y, mask)||^2 (mean over the
     sequence), for the caller to weight per task."""
     rows = x0.shape[0]
