@@ -160,8 +160,11 @@ class GradSync:
 
     def step(self, task_losses: torch.Tensor) -> dict[str, float]:
         w = self.weights.w
-        norms = torch.stack([torch.autograd.grad(loss, self.shared, retain_graph=True)[0].norm()
-                             for loss in task_losses])  # ||grad L_tau||; G_tau = w_tau * that (Eq. 07)
+        # ||grad_shared L_tau|| for every task in one vectorised backward pass; G_tau = w_tau * that (Eq. 07)
+        eye = torch.eye(len(task_losses), device=task_losses.device, dtype=task_losses.dtype)
+        (grads,) = torch.autograd.grad(task_losses, self.shared, grad_outputs=eye, retain_graph=True,
+                                       is_grads_batched=True)
+        norms = grads.flatten(1).norm(dim=1)
         losses = task_losses.detach()
         if not self.weights.initial_loss.any():
             self.weights.initial_loss.copy_(losses)
@@ -186,6 +189,8 @@ class GradSync:
 class CDCPAgent(TorchAgent):
     """CDCP: conditional diffusion over action sequences with text + trajectory prompts."""
 
+    EVAL_KEYS = frozenset({"kappa", "temperature", "eta_reward", "eta_cost", "sampler", "sampling_steps",
+                           "replan_every", "device"})
     PRESETS = {name: asdict(preset) for name, preset in
                (("tiny", TINY), ("quick", QUICK), ("cpu", CPU), ("paper", PAPER))}
 

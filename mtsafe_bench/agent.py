@@ -76,6 +76,7 @@ class Agent(abc.ABC):
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": {}, "quick": {}, "cpu": {}, "paper": {}}
     needs_training: ClassVar[bool] = True
     privileged: ClassVar[bool] = False  # True: reads the simulator through `attach` (scripted drivers)
+    EVAL_KEYS: ClassVar[frozenset[str]] = frozenset()  # config keys used only when acting (no retraining)
 
     def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
         self.preset, self.seed = preset, seed

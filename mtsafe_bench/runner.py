@@ -53,18 +53,28 @@ class RunPlan:
     root: Path
 
     @property
-    def config_hash(self) -> str:
+    def model_hash(self) -> str:
+        """What the trained model depends on: evaluation-only settings (`Agent.EVAL_KEYS`, e.g. the
+        sampler) are left out, so changing them re-evaluates the same model without retraining."""
         cls = self.entry.cls
-        return store.config_hash({"class": f"{cls.__module__}.{cls.__qualname__}", "config": self.config,
+        training = {k: v for k, v in self.config.items() if k not in cls.EVAL_KEYS}
+        return store.config_hash({"class": f"{cls.__module__}.{cls.__qualname__}", "config": training,
                                   "dataset": self.preset.dataset, "train_threshold": self.protocol.train_threshold,
                                   "train_tasks": self.protocol.train_tasks})
+
+    @property
+    def config_hash(self) -> str:
+        """What the results depend on: the model and the evaluation-only settings."""
+        evaluation = {k: v for k, v in self.config.items() if k in self.entry.cls.EVAL_KEYS}
+        return store.config_hash({"model": self.model_hash, "evaluation": evaluation})
 
     @property
     def tag(self) -> str:
         return f"{self.entry.name.replace(':', '.')}-{self.config_hash}"
 
     def model_dir(self, seed: int) -> Path:
-        return self.root / "models" / self.tag / f"{self.protocol.train_split}-s{seed}"
+        name = self.entry.name.replace(":", ".")
+        return self.root / "models" / f"{name}-{self.model_hash}" / f"{self.protocol.train_split}-s{seed}"
 
     @property
     def results_path(self) -> Path:
@@ -131,6 +141,7 @@ def _evaluate_job(job: EvalJob) -> int:
             pass
     agent = job.plan.entry.cls.load(job.model)
     agent.name = job.plan.entry.name
+    agent.config.update({k: v for k, v in job.plan.config.items() if k in agent.EVAL_KEYS})
     plan, refs = job.plan, job.normalization
     base = {"agent": plan.entry.name, "config_hash": plan.config_hash, "protocol": plan.protocol.name,
             "preset": plan.preset.name, "task": job.context.task, "seed": job.seed,

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from conftest import SMALL_TASKS
-from mtsafe_bench.agent import Agent
+from mtsafe_bench.agent import Agent, AgentError
 from mtsafe_bench.aggregate import mean_row, per_task, results_frame
 from mtsafe_bench.cli import main
 from mtsafe_bench.evaluation import evaluate_episodes, evaluation_seed
@@ -192,3 +192,21 @@ def test_results_lines_are_complete_json(agent_data, tmp_path):
                     "cost_components", "length", "arrived", "code_version"):
             assert key in record, key
     assert set(TASKS) >= {r["task"] for r in read_results(plan.results_path)}
+
+
+def test_evaluation_only_settings_reuse_the_trained_model(agent_data, tmp_path, monkeypatch):
+    """CDCP's sampler and guidance are evaluation settings: changing them re-evaluates the same
+    model (no retraining) into a results file of its own."""
+    first = run("cdcp", "standard", "tiny", root=tmp_path, workers=1, tasks=["EasySparse"])
+    from agents.cdcp import CDCPAgent
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("retrained for an evaluation setting")
+
+    monkeypatch.setattr(CDCPAgent, "fit", refuse)
+    second = run("cdcp", "standard", "tiny", config={"kappa": 0.3, "sampling_steps": 1}, root=tmp_path, workers=1,
+                 tasks=["EasySparse"])
+    assert second.model_dir(0) == first.model_dir(0)
+    assert second.results_path != first.results_path and len(read_results(second.results_path)) == 2
+    with pytest.raises(AgentError, match="retrained"):  # a training setting does retrain
+        run("cdcp", "standard", "tiny", config={"width": 16}, root=tmp_path, workers=1, tasks=["EasySparse"])
