@@ -71,7 +71,8 @@ class CDCPConfig:
 
 
 PAPER = CDCPConfig()
-CPU = replace(PAPER, width=128, layers=3, inner=512, diffusion_steps=100, horizon=8, prompt_pairs=5,
+# cpu: dropout 0 fitted better and trained 22% faster on 2 cores (docs/agents.md, "Status")
+CPU = replace(PAPER, width=128, layers=3, inner=512, dropout=0.0, diffusion_steps=100, horizon=8, prompt_pairs=5,
               batch_per_task=16, lr=5e-4, gradsync_lr=5e-4, sampler="ddim", sampling_steps=5, steps=10_000,
               checkpoint_every=1000, device="cpu")
 QUICK = replace(CPU, width=64, layers=2, inner=256, prompt_pairs=4, batch_per_task=8, steps=1500,
