@@ -99,17 +99,15 @@ def checked_actions(agent: Agent, observations: np.ndarray, warned: list[bool] |
     return actions
 
 
-def _step_values(infos: dict, ended: np.ndarray, key: str, size: int) -> np.ndarray:
-    """Per-slot `info[key]` of this step: from `final_info` where the episode just ended (the
-    autoreset replaced the sub-env's info with the held one there)."""
-    values = np.zeros(size)
-    if key in infos:
-        mask = infos.get(f"_{key}", np.ones(size, bool))
-        values[mask] = np.asarray(infos[key], dtype=np.float64)[mask]
-    final = infos.get("final_info", {})
-    if ended.any() and key in final:
-        mask = final.get(f"_{key}", ended) & ended
-        values[mask] = np.asarray(final[key], dtype=np.float64)[mask]
+def _per_slot(now: dict | None, final: dict | None, key: str, ended: np.ndarray) -> np.ndarray:
+    """Per-slot `info[key]` of this step from a vector env's batched infos: from `final` (the
+    `final_info`) where the episode just ended, since the autoreset replaced the sub-env's info
+    there, else from `now`. Missing entries are 0."""
+    values = np.zeros(len(ended))
+    for source, rows in ((now, ~ended), (final, ended)):
+        if source is not None and key in source:
+            mask = rows & source.get(f"_{key}", np.ones(len(ended), bool))
+            values[mask] = np.asarray(source[key], dtype=np.float64)[mask]
     return values
 
 
@@ -142,14 +140,16 @@ def evaluate_episodes(
             actions = checked_actions(agent, np.asarray(observations, dtype=np.float32), warned)
             observations, rewards, terminated, truncated, infos = envs.step(actions)
             ended = (terminated | truncated) & active
-            costs = _step_values(infos, ended, "cost", size)
+            final_info = infos.get("final_info", {})
+            costs = _per_slot(infos, final_info, "cost", ended)
             rewards = np.where(active, rewards, 0.0)
             costs = np.where(active, costs, 0.0)
             reward += rewards
             cost += costs
             length += active
             for j, name in enumerate(COST_COMPONENTS):
-                components[:, j] += np.where(active, _component(infos, ended, name, size), 0.0)
+                step = _per_slot(infos.get("cost_components"), final_info.get("cost_components"), name, ended)
+                components[:, j] += np.where(active, step, 0.0)
             _call(agent, "observe", rewards, costs)
             for i in np.flatnonzero(ended):
                 final = {k: v[i] for k, v in infos["final_info"].items() if isinstance(v, np.ndarray)}
@@ -164,13 +164,3 @@ def evaluate_episodes(
     finally:
         envs.close()
 
-
-def _component(infos: dict, ended: np.ndarray, name: str, size: int) -> np.ndarray:
-    """One cost component of this step per slot (they sit in the nested `cost_components` info)."""
-    values = np.zeros(size)
-    for source, mask in ((infos.get("cost_components"), ~ended), (infos.get("final_info", {}).get("cost_components"),
-                                                                  ended)):
-        if source is not None and name in source:
-            m = mask & source.get(f"_{name}", np.ones(size, bool))
-            values[m] = np.asarray(source[name], dtype=np.float64)[m]
-    return values
