@@ -18,13 +18,13 @@ from typing import Any
 
 from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.datasets import build, load_experts, store
+from mtsafe_bench.datasets.collection import SCENE_LENGTH
 from mtsafe_bench.parallel import default_workers, parallel_map
 from mtsafe_bench.protocols import Protocol, RunPreset, get_protocol, get_run_preset
 from mtsafe_bench.registry import AgentEntry, get_agent
 from mtsafe_bench.results import append_result, code_version, finished_episodes
 from mtsafe_bench.tasks import get_task
 
-_SCENE_COST = {"easy": 1, "medium": 3, "hard": 5}  # relative episode length, to start long tasks first
 DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the agents
 
 
@@ -187,7 +187,7 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
         threads = 1 if workers > 1 and len(jobs) > 1 else 0  # one torch thread per worker process
         eval_jobs = [EvalJob(plan, model, contexts[task], seed, slots, normalization[task], threads)
                      for task, slots in jobs]
-        longest_first = sorted(range(len(eval_jobs)), key=lambda i: -_SCENE_COST[get_task(jobs[i][0]).scenario])
+        longest_first = sorted(range(len(eval_jobs)), key=lambda i: -SCENE_LENGTH[get_task(jobs[i][0]).scenario])
         parallel_map(_evaluate_job, eval_jobs, workers=workers, desc=f"evaluating {plan.entry.name} s{seed}",
                      unit="task", start_order=longest_first)
     return plan

@@ -158,7 +158,7 @@ def test_mean_row_is_the_papers_definition():
     assert tasks.loc["A", "reward_mean"] == 25 and tasks.loc["A", "cost_std"] == pytest.approx(np.std([0, 10, 40, 30]))
     assert tasks.loc["A", "normalized_reward"] == pytest.approx(0.25)
     assert tasks.loc["A", "normalized_cost"] == pytest.approx(20 / 25) and tasks.loc["A", "safe"]
-    assert not tasks.loc["B", "safe"] or tasks.loc["B", "normalized_cost"] <= 1
+    assert tasks.loc["B", "normalized_cost"] == pytest.approx(15 / 25) and tasks.loc["B", "safe"]
 
 
 def test_normalized_cost_at_threshold_zero_uses_epsilon():

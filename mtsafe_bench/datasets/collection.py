@@ -17,6 +17,7 @@ from mtsafe_bench.parallel import parallel_map
 from mtsafe_bench.tasks import get_task
 
 TRAINING, EXPERT = 0, 1  # purposes: the expert pool never shares an episode seed with the training data
+SCENE_LENGTH = {"easy": 1.0, "medium": 3.0, "hard": 5.0}  # relative episode length, to start long jobs first
 SWEEP_SALT = 7  # keeps the sweep's random stream apart from the episodes' environment seeds
 EXPERT_POLICY = DriverParams(speed_factor=1.0, max_acceleration=2.5, time_gap=1.5, min_gap=4.0, yield_horizon=3.0,
                              noise=0.02)
@@ -81,7 +82,7 @@ def run_job(job: EpisodeJob) -> dict[str, np.ndarray]:
 def expected_length(job: EpisodeJob) -> float:
     """A rough guess of an episode's cost, to start the long ones first (measured: Hard and
     Medium episodes are 3-6x longer than Easy ones, cautious ones longer than fast ones)."""
-    scenario = {"easy": 1.0, "medium": 3.0, "hard": 5.0}[get_task(job.task).scenario]
+    scenario = SCENE_LENGTH[get_task(job.task).scenario]
     return scenario / max(job.policy().speed_factor, 0.1)
 
 
