@@ -17,7 +17,7 @@ from torch import nn
 
 from agents.common.data import MultiTaskTransitions
 from agents.common.networks import Normalizer, TaskEncoder, mlp
-from agents.common.torch_agent import TorchAgent
+from agents.common.torch_agent import TorchAgent, adam
 from agents.common.trainer import train
 from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.registry import register_agent
@@ -60,7 +60,7 @@ class BCSafeAgent(TorchAgent):
         self.setup({"obs_dim": obs.shape[1], "act_dim": transitions.arrays["actions"].shape[1],
                     "tasks": data.tasks})
         self.net.normalizer.fit(obs)
-        optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config["lr"])
+        optimizer = adam(self.net.parameters(), self.config["lr"])
 
         def step(_: int) -> dict[str, float]:
             batch = transitions.sample(self.rng, self.config["batch_size"], self.device)

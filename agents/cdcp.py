@@ -22,6 +22,7 @@ from torch import nn
 
 from agents.common.diffusion import Guidance
 from agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
+from agents.common.torch_agent import adam
 from mtsafe_bench.registry import register_agent
 
 
@@ -58,7 +59,7 @@ class GradSync:
 
     def __init__(self, weights: TaskWeights, shared: nn.Parameter, eta: float, mix: float, lr: float) -> None:
         self.weights, self.shared, self.eta, self.mix = weights, shared, eta, mix
-        self.optimizer = torch.optim.Adam([weights.w], lr=lr)
+        self.optimizer = adam([weights.w], lr)
 
     def step(self, task_losses: torch.Tensor) -> dict[str, float]:
         w = self.weights.w
@@ -92,7 +93,10 @@ class CDCPAgent(DiffusionPlanner):
     """CDCP: conditional diffusion over action sequences with text + trajectory prompts."""
 
     EVAL_KEYS = PLANNER_EVAL_KEYS
-    PRESETS = planner_presets(PAPER, {"cpu": _SYNC_LR, "quick": _SYNC_LR, "tiny": {"gradsync_lr": 2e-3}})
+    # at the CPU presets the current state also enters every action token (docs/agents.md, "Second round")
+    PRESETS = planner_presets(PAPER, {"cpu": {**_SYNC_LR, "state_in_actions": True},
+                                      "quick": {**_SYNC_LR, "state_in_actions": True},
+                                      "tiny": {"gradsync_lr": 2e-3}})
 
     def state_context(self) -> str | None:
         return "observations" if self.config["state_in_actions"] else None

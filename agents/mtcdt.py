@@ -28,7 +28,7 @@ from transformers import GPT2Config, GPT2Model
 from agents.common.baselines import task_indices
 from agents.common.networks import Normalizer, TanhGaussian, TanhGaussianHead, TaskEncoder
 from agents.common.sequences import discounted_to_go
-from agents.common.torch_agent import TorchAgent
+from agents.common.torch_agent import TorchAgent, adam
 from agents.common.trainer import train
 from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.registry import register_agent
@@ -148,8 +148,8 @@ class MTCDTAgent(TorchAgent):
         net = self.net
         net.normalizer.fit(np.concatenate([s.observations for s in sequences]))
         weights = [p for n, p in net.named_parameters() if p.requires_grad and n != "log_temperature"]
-        optimizer = torch.optim.AdamW(weights, lr=c["lr"], weight_decay=c["weight_decay"], betas=tuple(c["betas"]))
-        temperature_optimizer = torch.optim.Adam([net.log_temperature], lr=c["temperature_lr"])
+        optimizer = adam(weights, c["lr"], c["weight_decay"], betas=tuple(c["betas"]))
+        temperature_optimizer = adam([net.log_temperature], c["temperature_lr"])
         per_task = max(1, c["batch_size"] // len(tasks))
         target_entropy = -float(self.spec["act_dim"])
 

@@ -24,6 +24,7 @@ from torch.nn import functional as F
 from agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
 from agents.common.data import InitialStates, MultiTaskTransitions
 from agents.common.networks import GaussianPolicy, Normalizer, TaskMLP
+from agents.common.torch_agent import adam
 from agents.common.trainer import train
 from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.registry import register_agent
@@ -105,10 +106,10 @@ class MTCOptiDICEAgent(TaskIDPolicyAgent):
         net = self.net
         net.normalizer.fit(obs)
         optimizers = {
-            "nu": torch.optim.Adam(net.nu.parameters(), lr=c["critic_lr"]),
-            "chi": torch.optim.Adam(net.chi.parameters(), lr=c["critic_lr"]),
-            "scalars": torch.optim.Adam([net.lambda_param, net.tau_param], lr=c["scalar_lr"]),
-            "actor": torch.optim.Adam(net.actor.parameters(), lr=c["actor_lr"]),
+            "nu": adam(net.nu.parameters(), c["critic_lr"]),
+            "chi": adam(net.chi.parameters(), c["critic_lr"]),
+            "scalars": adam([net.lambda_param, net.tau_param], c["scalar_lr"]),
+            "actor": adam(net.actor.parameters(), c["actor_lr"]),
         }
         n_tasks, per_task = len(tasks), max(1, c["batch_size"] // len(tasks))
         alpha, epsilon = c["alpha"], c["cost_ub_epsilon"]

@@ -24,6 +24,7 @@ from torch import nn
 from agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
 from agents.common.data import MultiTaskTransitions
 from agents.common.networks import CriticEnsemble, GaussianPolicy, Normalizer, TaskMLP
+from agents.common.torch_agent import adam
 from agents.common.trainer import train
 from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.registry import register_agent
@@ -153,10 +154,10 @@ class MTCPQAgent(TaskIDPolicyAgent):
         net = self.net
         net.normalizer.fit(obs)
         optimizers = {
-            "actor": torch.optim.Adam(net.actor.parameters(), lr=c["actor_lr"]),
-            "critic": torch.optim.Adam(net.critic.parameters(), lr=c["critic_lr"]),
-            "cost_critic": torch.optim.Adam(net.cost_critic.parameters(), lr=c["critic_lr"]),
-            "vae": torch.optim.Adam(net.vae.parameters(), lr=c["vae_lr"]),
+            "actor": adam(net.actor.parameters(), c["actor_lr"]),
+            "critic": adam(net.critic.parameters(), c["critic_lr"]),
+            "cost_critic": adam(net.cost_critic.parameters(), c["critic_lr"]),
+            "vae": adam(net.vae.parameters(), c["vae_lr"]),
         }
         n_tasks, per_task = len(tasks), max(1, c["batch_size"] // len(tasks))
         gamma, samples = c["gamma"], c["ood_samples"]

@@ -2,8 +2,9 @@
 
     python benchmarks/cdcp_speed.py [--preset cpu] [--task HardMean] [--episodes 10] [--train-steps 60]
 
-- training: samples/s of `fit` (the whole loop: batches, gradient sync, optimiser, progress bar) and
-  the loop's overhead beyond the denoiser's forward + backward, timed on the same batch size;
+- training: samples/s of `fit` per step (the whole loop: batches, gradient sync, optimiser, EMA,
+  progress bar; the fit of N steps subtracted from that of 2N) and the loop's overhead beyond the
+  denoiser's forward + backward, timed on the same batch size;
 - evaluation: time inside `act` / time in the environments, per step, over `--episodes` batched
   episodes of one task (goal <= 1), through `mtsafe_bench.evaluation.evaluate_episodes`.
 The data are the `tiny` datasets (only shapes matter for speed); the networks are the preset's.
@@ -55,10 +56,15 @@ def main() -> None:
     contexts = task_contexts(tasks, get_protocol("standard"), "tiny", 25.0)
     data = TrainingData(build(tasks, "tiny"), contexts, 25.0)
 
-    agent = get_agent(args.agent).create(preset=args.preset, config={"steps": args.train_steps})
-    start = time.perf_counter()
-    agent.fit(data)
-    fit_seconds = time.perf_counter() - start
+    # the loop's cost per step is the difference of fits of N and 2N steps: the setup both share (data
+    # windows, model build, EMA copy) is not a per-step overhead
+    fits = {}
+    for steps in (args.train_steps, 2 * args.train_steps):
+        agent = get_agent(args.agent).create(preset=args.preset, config={"steps": steps})
+        start = time.perf_counter()
+        agent.fit(data)
+        fits[steps] = time.perf_counter() - start
+    fit_seconds = fits[2 * args.train_steps] - fits[args.train_steps]
     rows = agent.config["batch_per_task"] * len(tasks)
     generator = torch.Generator().manual_seed(0)
     denoiser = agent.denoiser.train()

@@ -203,7 +203,7 @@ def _leaderboard_command(args: argparse.Namespace) -> int:
 
 def _add_dataset_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tasks", default="all", help="a split (all, seen, unseen) or comma-separated task names")
-    p.add_argument("--preset", default="quick", choices=["tiny", "quick", "full"])
+    p.add_argument("--preset", default="quick", help="dataset preset: tiny, quick, cpu, full")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=default_workers(), help="parallel processes")
 

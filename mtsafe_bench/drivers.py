@@ -229,7 +229,9 @@ class RuleBasedDriver:
             route_heading = float(np.interp(s, tracker.sample_progress, tracker.sample_headings))
             relative = o.heading - route_heading
             across = abs(np.sin(relative)) * o.LENGTH / 2 + abs(np.cos(relative)) * o.WIDTH / 2
-            if ahead <= 0 or abs(r - ego_lateral) > ego.WIDTH / 2 + across + self.params.path_margin:
+            # a car stopped to give way to the ego keeps no margin: it waits for the ego to pass
+            margin = 0.0 if getattr(o, "is_yielding", False) and o.speed < 1.0 else self.params.path_margin
+            if ahead <= 0 or abs(r - ego_lateral) > ego.WIDTH / 2 + across + margin:
                 continue
             gap = ahead - (ego.LENGTH + o.LENGTH) / 2
             if gap < best:
@@ -244,7 +246,9 @@ class RuleBasedDriver:
             return float("inf")
         times = np.arange(PREDICTION_STEP, p.yield_horizon + 1e-9, PREDICTION_STEP)
         go_speed = max(ego.speed, 0.5 * state.speed_limit)
-        ego_progress = state.progress + go_speed * times
+        # only the part of the ego's path past the line can conflict: at the line it waits beside
+        # traffic leaving on its own arm, which never crosses it
+        ego_progress = np.maximum(state.progress + go_speed * times, state.progress + distance)
         ego_path = np.stack([np.interp(ego_progress, tracker.sample_progress, tracker.sample_points[:, i])
                              for i in range(2)], axis=1)
         lane_shift = self._lane(state) * LANE_WIDTH

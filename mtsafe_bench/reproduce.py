@@ -11,12 +11,15 @@ snapshot by the rule of `mtsafe_bench.selection`, the same for every agent.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from mtsafe_bench.protocols import get_protocol, get_run_preset
+
+JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code version), under the run folder
 
 TABLE_AGENTS = ("cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff")
 P_BETAS = (0.2, 0.4, 0.6, 0.8)
@@ -48,6 +51,10 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
 # reproduce preset -> run preset (mtsafe_bench.protocols.RUN_PRESETS)
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
+# Fewer training seeds for some experiments at a preset: at `cpu` the two figures take 2 seeds (a mean
+# and a spread) so that the whole reproduction fits 8 hours of 2 cores; Tables I-IV keep 3.
+SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2}}
+
 
 @dataclass(frozen=True)
 class Job:
@@ -78,7 +85,7 @@ def plan_jobs(preset: str, experiments: Sequence[str] | None = None, agents: Seq
     for name in chosen:
         experiment = EXPERIMENTS[name]
         protocol = get_protocol(experiment.protocol)
-        n_seeds = seeds or run_preset.seeds or protocol.seeds
+        n_seeds = seeds or experiment_seeds(name, preset)
         for agent, config in experiment.entries:
             if agents and agent not in agents:
                 continue
@@ -90,6 +97,13 @@ def plan_jobs(preset: str, experiments: Sequence[str] | None = None, agents: Seq
                     evaluations.append((name, experiment.protocol))
     return [Job(agent, config, seed, tuple(evaluations), split)
             for (agent, config, split, seed), evaluations in jobs.items()]
+
+
+def experiment_seeds(name: str, preset: str) -> int:
+    """Training seeds of an experiment at a preset: the run preset's or protocol's, capped by SEED_CAPS."""
+    run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
+    seeds = run_preset.seeds or get_protocol(EXPERIMENTS[name].protocol).seeds
+    return min(seeds, SEED_CAPS.get(preset, {}).get(name, seeds))
 
 
 def _canonical(agent: str, config: tuple[tuple[str, Any], ...], preset: str) -> tuple[tuple[str, Any], ...]:
@@ -119,7 +133,7 @@ def estimate_seconds(job: Job, preset: str) -> dict[str, float]:
     step_seconds = STEP_SECONDS.get(entry.cls.__name__, {}).get(run_preset.agent, DEFAULT_STEP_SECONDS)
     training = float(config.get("steps", 0) or 0) * step_seconds
     episodes = 0
-    for _, protocol_name in job.evaluations:
+    for protocol_name in dict.fromkeys(p for _, p in job.evaluations):  # a protocol's results are shared
         protocol = get_protocol(protocol_name)
         episodes += len(protocol.eval_tasks) * len(protocol.thresholds) * (run_preset.episodes or protocol.episodes)
     points = min(run_preset.curve_points, 1 + int(config.get("steps", 0) // max(config.get("checkpoint_every", 1), 1)))
@@ -129,19 +143,20 @@ def estimate_seconds(job: Job, preset: str) -> dict[str, float]:
     return {"train_s": training, "eval_s": evaluation}
 
 
-# Seconds per training step on 2 cores (one torch thread per job), from benchmarks/cdcp_speed.py and
-# benchmarks/baseline_speed.py (docs/performance.md); an estimate for --dry-run, never a result.
+# Seconds per training step with one torch thread while a second job runs on the other core, from
+# benchmarks/cdcp_speed.py, benchmarks/baseline_speed.py and the cpu runs (docs/performance.md); an
+# estimate for --dry-run, never a result.
 STEP_SECONDS: dict[str, dict[str, float]] = {
-    "CDCPAgent": {"cpu": 0.14, "tiny": 0.01, "paper": 1.0},
-    "CMTDiffAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 1.0},
+    "CDCPAgent": {"cpu": 0.2, "tiny": 0.01, "paper": 1.0},
+    "CMTDiffAgent": {"cpu": 0.19, "tiny": 0.01, "paper": 1.0},
     "CMTDDAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 1.0},
     "MTCPQAgent": {"cpu": 0.09, "tiny": 0.01, "paper": 0.3},
     "MTCOptiDICEAgent": {"cpu": 0.02, "tiny": 0.005, "paper": 0.1},
-    "MTCDTAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 1.0},
+    "MTCDTAgent": {"cpu": 0.15, "tiny": 0.01, "paper": 1.0},
 }
 DEFAULT_STEP_SECONDS = 0.05
 EPISODE_STEPS = 300  # a typical episode length of the nine tasks (docs/tasks.md)
-EVAL_STEP_SECONDS = 0.006  # one environment step plus the agent's share, batched (docs/performance.md)
+EVAL_STEP_SECONDS = 0.013  # one environment step plus a diffusion planner's share, batched (docs/performance.md)
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
@@ -150,12 +165,13 @@ def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
     from mtsafe_bench.runner import run
 
     limit_threads(1)  # one job per core
+    start = time.perf_counter()
     written = []
     for _, protocol in job.evaluations:
         plan = run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config), root=Path(root), workers=1,
                    seeds=[job.seed], select=True)
         written.append(str(plan.results_path))
-    return {"job": job.label, "results": written}
+    return {"job": job.label, "results": written, "seconds": time.perf_counter() - start}
 
 
 def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local", address: str | None = None,
@@ -164,12 +180,17 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
     """Run every job (skipping finished work), then build the leaderboard of `root`'s results."""
     from tqdm import tqdm
 
+    from mtsafe_bench.results import append_result, code_version
+
     jobs = plan_jobs(preset, experiments, agents, seeds)
+    version = code_version()  # of the code the jobs start from
     bar = tqdm(total=len(jobs), desc=f"reproduce {preset}", unit="job")
     done: list[dict] = []
 
     def finished(result: dict[str, Any]) -> None:
         done.append(result)
+        append_result(Path(root) / JOB_LOG, {**result, "preset": preset, "finished_at": _now(),
+                                             "finished_unix": time.time(), "code_version": version})
         bar.update(1)
         bar.set_postfix_str(f"last: {result['job']}; left {len(jobs) - len(done)}")
         if on_done:
@@ -222,7 +243,8 @@ def experiment_labels(experiment: Experiment, preset: str) -> set[str]:
 
 def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence[str] | None = None) -> list[Path]:
     """One leaderboard folder per experiment, from the raw results under `root` only: its protocol's
-    records of its agents (and their training curves)."""
+    records of its agents (and their training curves); then `README.md` with the paper's claims
+    beside ours (`mtsafe_bench.claims`) and how the results were made."""
     from mtsafe_bench.leaderboard import build_leaderboard
     from mtsafe_bench.results import read_results
 
@@ -231,10 +253,82 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
     for name in experiments or EXPERIMENTS:
         experiment = EXPERIMENTS[name]
         labels = experiment_labels(experiment, preset)
-        chosen = [r for r in records if r["agent"] in labels
+        n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
+        chosen = [r for r in records if r["agent"] in labels and r["seed"] < n_seeds
                   and (r["protocol"] == experiment.protocol or "train_step" in r)]
         # curves are shared by the protocols of one model: show them under this experiment's protocol
         chosen = [{**r, "protocol": experiment.protocol} for r in chosen]
         if any("train_step" not in r for r in chosen):
             written += build_leaderboard(chosen, Path(out) / name)
-    return written
+    readme = Path(out) / "README.md"
+    # every file of the folder, the dataset cards of `datasets describe` too
+    files = [p.relative_to(out) for p in Path(out).rglob("*") if p.is_file() and p != readme]
+    readme.write_text(reproduction_readme(root, preset, records, files))
+    return [*written, readme]
+
+
+def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], files: Sequence[Path]) -> str:
+    """The published reproduction's front page, every number from the results and the job log."""
+    import os
+    import platform
+
+    from mtsafe_bench.claims import Results, claims_markdown, experiment_summaries
+    from mtsafe_bench.results import read_results
+
+    jobs_log = read_results(Path(root) / JOB_LOG)
+    planned = plan_jobs(preset)
+    done = {j["job"] for j in jobs_log}
+    versions = sorted({r.get("code_version", "?") for r in records} | {j.get("code_version", "?") for j in jobs_log})
+    labels = {name: (e.protocol, experiment_labels(e, preset)) for name, e in EXPERIMENTS.items()}
+    seeds = {name: experiment_seeds(name, preset) for name in EXPERIMENTS}
+    results = Results(experiment_summaries(records, labels, seeds))
+    job_hours = sum(j.get("seconds", 0.0) for j in jobs_log) / 3600
+    wall_hours = busy_seconds(jobs_log) / 3600
+    lines = [
+        f"# Reproduction of the paper's experiments (`{preset}` preset)",
+        "",
+        "Generated by `mtsafe-bench reproduce` from the raw results only; nothing here is typed by hand.",
+        "",
+        f"- command: `mtsafe-bench reproduce --preset {preset} --leaderboard <this folder>`",
+        f"- machine: {platform.machine()} {platform.system()}, {os.cpu_count()} CPU cores",
+        f"- generated: {_now()}",
+        f"- code versions of the results: {', '.join(versions) or 'none'}",
+        f"- jobs finished: {len(done & {j.label for j in planned})} of {len(planned)}; "
+        f"wall time {wall_hours:.1f} h (while any job ran, over every run that resumed it); "
+        f"job time {job_hours:.1f} h",
+        "",
+        "## The paper's claims and ours",
+        "",
+        "Mean rows (per seed and episode, the average over the tasks), reward / cost; the threshold is 25",
+        "unless a claim names others.",
+        "",
+        claims_markdown(results),
+        "## Files",
+        "",
+        "One folder per experiment (its tables, per-task figures and training curves, from",
+        "`mtsafe_bench.leaderboard`); `dataset_cards_*` and `figures/dataset_*` come from",
+        "`mtsafe-bench datasets describe --preset quick --out leaderboard`.",
+        "",
+        *[f"- `{path}`" for path in sorted(files)],
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def busy_seconds(jobs_log: Sequence[dict[str, Any]]) -> float:
+    """Wall time during which at least one job ran: the length of the union of the jobs' intervals
+    (gaps between interrupted runs do not count)."""
+    intervals = sorted((j["finished_unix"] - j["seconds"], j["finished_unix"]) for j in jobs_log
+                       if "finished_unix" in j and "seconds" in j)
+    total, end = 0.0, float("-inf")
+    for start, stop in intervals:
+        if stop > end:
+            total += stop - max(start, end)
+            end = stop
+    return total
+
+
+def _now() -> str:
+    from datetime import datetime, timezone
+
+    return datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")

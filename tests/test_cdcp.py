@@ -98,9 +98,17 @@ def test_gradsync_raises_the_weight_of_the_task_whose_loss_decays_slower():
 
 def test_conditions_are_normalised_and_the_cost_condition_falls_as_cost_accrues(agent_data):
     assert discounted_to_go(np.array([1.0, 1.0, 1.0]), 0.5).tolist() == [1.75, 1.5, 1.0]
-    windows = task_windows(build(["EasyMean"], "tiny", workers=1)["EasyMean"], 0.99)
+    dataset = build(["EasyMean"], "tiny", workers=1)["EasyMean"]
+    windows = task_windows(dataset, 0.99, cost_gamma=1.0)
     for values in (windows.reward_to_go, windows.cost_to_go):
         assert values.min() >= 0 and values.max() <= 1
+    # undiscounted C at an episode's first step is its cost over the task's costliest episode: the same
+    # quantity as the test-time budget / C_max; the discounted C of the paper is smaller
+    episodes = dataset.trajectories()
+    costs = np.array([t.cost_return for t in episodes])
+    assert np.allclose(windows.cost_to_go[np.unique(windows.starts)], costs / costs.max(), atol=1e-5)
+    discounted = task_windows(dataset, 0.99, cost_gamma=0.9)
+    assert (discounted.cost_to_go <= windows.cost_to_go + 1e-6).all()
     part = sample_windows(windows, np.array([0, 5, len(windows.actions) - 1]), history=2, horizon=4)
     assert part["observations"].shape == (3, 2, 73) and part["actions"].shape == (3, 4, 2)
     assert np.array_equal(part["observations"][0, 0], part["observations"][0, 1])  # padded with the first state

@@ -144,7 +144,7 @@ def test_fewshot_never_loads_unseen_training_data(data_dir, monkeypatch):
 
 
 def test_unknown_preset_and_task_are_clear_errors(data_dir):
-    with pytest.raises(ValueError, match="tiny, quick, full"):
+    with pytest.raises(ValueError, match="tiny, quick, cpu, full"):
         build(["EasyMean"], "huge")
     with pytest.raises(KeyError, match="valid tasks"):
         build(["EasyMeen"], SMALL)

@@ -4,7 +4,7 @@ dry run, a smoke run end to end with its leaderboard, resume, and the Ray backen
 import pytest
 
 from mtsafe_bench.cli import main
-from mtsafe_bench.reproduce import TABLE_AGENTS, plan_jobs, reproduce
+from mtsafe_bench.reproduce import TABLE_AGENTS, busy_seconds, plan_jobs, reproduce
 from mtsafe_bench.results import read_results
 from mtsafe_bench.tasks import TASKS
 
@@ -16,21 +16,30 @@ def test_jobs_cover_every_experiment_and_train_each_model_once():
     by_label = {job.label: job for job in jobs}
     # standard and thresholds share the model; p_beta 0.8 is plain cdcp; few-shot trains on seen tasks only
     assert [e for e, _ in by_label["cdcp s0"].evaluations] == ["tables", "thresholds", "ablations", "p_beta"]
-    assert "cdcp[keep_conditions=0.8] s0" not in by_label and "cdcp[keep_conditions=0.2] s2" in by_label
+    assert "cdcp[keep_conditions=0.8] s0" not in by_label and "cdcp[keep_conditions=0.2] s1" in by_label
+    assert "cdcp[keep_conditions=0.2] s2" not in by_label and "cdcp s2" in by_label  # figures: 2 seeds at cpu
     fewshot = [job for job in jobs if ("fewshot", "fewshot") in job.evaluations]
     assert {job.agent for job in fewshot} == {"cdcp", "cmtdiff"} and all(len(j.evaluations) == 1 for j in fewshot)
-    # 6 table agents + 3 ablations + 3 other p_betas, and the 2 few-shot models, x 3 seeds
-    assert len(jobs) == (len(TABLE_AGENTS) + 3 + 3 + 2) * 3
+    # 6 table agents and the 2 few-shot models x 3 seeds, 3 ablations + 3 other p_betas x 2 seeds (at cpu)
+    assert len(jobs) == (len(TABLE_AGENTS) + 2) * 3 + (3 + 3) * 2
+    assert len(plan_jobs("paper")) == (len(TABLE_AGENTS) + 2 + 3 + 3) * 3
+    assert len(plan_jobs("cpu", seeds=1)) == len(TABLE_AGENTS) + 2 + 3 + 3
     with pytest.raises(ValueError, match="unknown experiments"):
         plan_jobs("cpu", ["table"])
     with pytest.raises(ValueError, match="unknown reproduce preset"):
         plan_jobs("huge")
 
 
+def test_wall_time_is_the_union_of_the_jobs_intervals():
+    log = [{"finished_unix": 10.0, "seconds": 10.0}, {"finished_unix": 15.0, "seconds": 10.0},  # overlap: 0-15
+           {"finished_unix": 100.0, "seconds": 20.0}, {"finished_unix": 90.0, "seconds": 5.0}]  # a gap, one inside
+    assert busy_seconds(log) == 15.0 + 20.0
+
+
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "cmtdd s2" in printed and "42 jobs of 5 experiments" in printed and "estimated" in printed
+    assert "cmtdd s2" in printed and "36 jobs of 5 experiments" in printed and "estimated" in printed
     assert not any(tmp_path.iterdir())
 
 
@@ -57,11 +66,19 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert "cdcp reward" in tables and "mtcdt reward" in tables and "cdcp-nocost" not in tables
     records = read_results(tmp_path / "run" / "results")
     assert {r["agent"] for r in records} == {"cdcp", "cdcp-nocost", "mtcdt"}
-    sizes = {p: p.stat().st_size for p in (tmp_path / "run").rglob("*.jsonl")}
+    # the front page: how it was made, the claims checked where their results exist
+    readme = (board / "README.md").read_text()
+    assert "jobs finished: 3 of 14" in readme and "`tables/table_standard.md`" in readme
+    claim_rows = [line for line in readme.splitlines() if line.startswith("| tables |")]
+    assert len(claim_rows) == 3 and "CDCP's Mean reward / cost: " in claim_rows[0]
+    assert claim_rows[0].endswith(("| yes |", "| **no** |"))
+    assert "not run yet (no results of fewshot)" in readme
+    sizes = {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     models = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
     assert main(args) == 0  # resumed: nothing is trained or evaluated again
-    assert sizes == {p: p.stat().st_size for p in (tmp_path / "run").rglob("*.jsonl")}
+    assert sizes == {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     assert models == {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
+    assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6  # each job logged once per run
 
 
 def test_ray_backend_runs_the_same_jobs(nine_tasks, tmp_path, monkeypatch):

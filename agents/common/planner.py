@@ -28,8 +28,8 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from agents.common.denoiser import SequenceDenoiser
 from agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, diffusion_loss, sample
 from agents.common.networks import Normalizer
-from agents.common.sequences import TaskWindows, prompt_pairs, sample_windows, states_ahead, task_windows
-from agents.common.torch_agent import TorchAgent
+from agents.common.sequences import PromptPool, TaskWindows, sample_windows, states_ahead, task_windows
+from agents.common.torch_agent import TorchAgent, adam
 from agents.common.trainer import train
 from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.tasks import get_task
@@ -51,7 +51,11 @@ class PlannerConfig:
     batch_per_task: int = 64  # rows of every task in each batch
     lr: float = 2e-4
     ema_decay: float = 0.995  # the acting model is an exponential moving average of the trained one (0: off)
-    gamma: float = 0.99  # discount of the reward- and cost-to-go conditions
+    ema_every: int = 10  # update the average every n steps with decay^n (as Diffuser: the same horizon, cheaper)
+    gamma: float = 0.99  # discount of the reward-to-go condition R
+    # discount of the cost-to-go condition C: 1 (undiscounted) makes it the same quantity as the test-time
+    # remaining budget; the paper's 0.99 with one eta_C cannot match 75- to 600-step episodes (docs/agents.md)
+    cost_gamma: float = 1.0
     prediction: str = "epsilon"  # the denoiser's output: epsilon (noise) or sample (x_0)
     first_action_weight: float = 1.0  # loss weight of the first sequence element against the others
     normalize_actions: bool = True  # diffuse actions standardised per dimension (steering's std is ~0.15)
@@ -78,7 +82,7 @@ class PlannerConfig:
 # trains on the quick datasets in well under an hour on 2 cores (docs/agents.md, docs/performance.md).
 CPU_SIZES: dict[str, Any] = dict(width=128, layers=3, inner=512, dropout=0.0, diffusion_steps=100, horizon=8,
                                  prompt_pairs=5, batch_per_task=16, lr=5e-4, sampler="ddim", sampling_steps=5,
-                                 steps=10_000, checkpoint_every=1000, device="cpu")
+                                 steps=6000, checkpoint_every=1000, device="cpu")
 QUICK_SIZES = {**CPU_SIZES, **dict(width=64, layers=2, inner=256, prompt_pairs=4, batch_per_task=8, steps=1500,
                                    checkpoint_every=500, sampling_steps=3, ema_decay=0.99)}
 TINY_SIZES = {**QUICK_SIZES, **dict(width=32, layers=1, inner=64, diffusion_steps=20, horizon=4, prompt_pairs=3,
@@ -104,6 +108,10 @@ class DiffusionPlanner(TorchAgent):
     """Base agent of the diffusion planners; see the module docstring for the hooks."""
 
     target = "actions"
+
+    def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
+        super().__init__(config, preset, seed)
+        self._prompt_pools: dict[int, PromptPool] = {}
 
     # -- hooks ------------------------------------------------------------------------------------
     def guidance(self) -> Guidance:
@@ -149,7 +157,8 @@ class DiffusionPlanner(TorchAgent):
         if self.target == "actions" and c["normalize_actions"]:
             parts["act_norm"] = Normalizer(spec["act_dim"])
         if c["ema_decay"] > 0:  # as Diffuser, Decision Diffuser and MTDiff act with EMA weights
-            parts["ema"] = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(c["ema_decay"]))
+            decay = c["ema_decay"] ** max(1, int(c["ema_every"]))
+            parts["ema"] = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay))
         self.net = nn.ModuleDict(parts)
         # raw actions live in [-1, 1] and the predicted x_0 is clipped there; standardised actions are
         # clipped at 4 std (beyond the data's 1st-99th percentiles); standardised states are not clipped
@@ -181,7 +190,7 @@ class DiffusionPlanner(TorchAgent):
         drawn per row (Algorithms 1-2), the task's text embedding, its one-hot task ID."""
         c, out = self.config, {}
         if c["use_prompt"]:
-            out["prompt"] = np.stack([prompt_pairs(context.prompts, c["prompt_pairs"], rng) for _ in range(rows)])
+            out["prompt"] = self.prompt_pool(context).sample(c["prompt_pairs"], rng, rows)
             if c["use_text"]:
                 out["text"] = np.repeat(context.text_embedding[None].astype(np.float32), rows, axis=0)
         if c["use_task_id"]:
@@ -191,6 +200,13 @@ class DiffusionPlanner(TorchAgent):
             index = tasks.index(context.task) if context.task in tasks else context.task_index % len(tasks)
             out["task"] = np.repeat(np.eye(len(tasks), dtype=np.float32)[index][None], rows, axis=0)
         return out
+
+    def prompt_pool(self, context: TaskContext) -> PromptPool:
+        """The context's expert pool, flattened once (a pool keeps its prompts, so ids stay unique)."""
+        key = id(context.prompts)
+        if key not in self._prompt_pools:
+            self._prompt_pools[key] = PromptPool(context.prompts)
+        return self._prompt_pools[key]
 
     def side_modules(self, spec: dict[str, Any]) -> dict[str, nn.Module]:
         """Modules outside the denoiser's optimiser (CDCP's task weights)."""
@@ -213,7 +229,7 @@ class DiffusionPlanner(TorchAgent):
     def fit(self, data: TrainingData, checkpoint_dir: Path | None = None) -> None:
         c = self.config
         self.check_prompts([data.contexts[t] for t in data.tasks])
-        windows = {t: task_windows(data.datasets[t], c["gamma"]) for t in data.tasks}
+        windows = {t: task_windows(data.datasets[t], c["gamma"], c["cost_gamma"]) for t in data.tasks}
         first = windows[data.tasks[0]]
         self.setup({"obs_dim": first.observations.shape[1], "act_dim": first.actions.shape[1],
                     "text_dim": int(data.contexts[data.tasks[0]].text_embedding.shape[0]), "tasks": data.tasks,
@@ -222,12 +238,12 @@ class DiffusionPlanner(TorchAgent):
         if "act_norm" in self.net:
             self.net["act_norm"].fit(np.concatenate([w.actions for w in windows.values()]))
         self._windows, self._train_contexts = windows, data.contexts
-        optimizer = torch.optim.Adam(self.net["model"].parameters(), lr=c["lr"])
+        optimizer = adam(self.net["model"].parameters(), c["lr"])
         optimizers = {"model": optimizer, **self.start_training()}
         generator = None  # torch's global stream, seeded by the agent and saved in fit checkpoints
         patterns = self.training_patterns()
 
-        def step(_: int) -> dict[str, float]:
+        def step(index: int) -> dict[str, float]:
             x0, batch = self.training_batch()
             mask = condition_masks(len(x0), c["keep_conditions"], len(self.conditions()), generator, self.device,
                                    patterns)
@@ -242,7 +258,7 @@ class DiffusionPlanner(TorchAgent):
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            if "ema" in self.net:
+            if "ema" in self.net and ((index + 1) % max(1, int(c["ema_every"])) == 0 or index + 1 == c["steps"]):
                 self.net["ema"].update_parameters(self.net["model"])
             return {**logs, **more}
 

@@ -29,17 +29,19 @@ class TaskWindows:
     actions: np.ndarray  # (N, act)
     next_observations: np.ndarray  # (N, obs)
     reward_to_go: np.ndarray  # (N,) normalised to [0, 1] by the task's maximum
-    cost_to_go: np.ndarray  # (N,) divided by the task's maximum episode cost (Eq. 20's C_max)
+    cost_to_go: np.ndarray  # (N,) remaining cost (discounted by cost_gamma) over the task's maximum episode cost
     starts: np.ndarray  # (N,) index of each row's episode start
     ends: np.ndarray  # (N,) index one past each row's episode end
     reward_scale: float
     cost_scale: float
 
 
-def task_windows(dataset: TaskDataset, gamma: float) -> TaskWindows:
+def task_windows(dataset: TaskDataset, gamma: float, cost_gamma: float | None = None) -> TaskWindows:
+    """R: reward-to-go discounted by `gamma` over its largest value; C: cost-to-go discounted by
+    `cost_gamma` (default `gamma`) over the largest undiscounted episode cost, C_max."""
     trajectories = dataset.trajectories()
     rtg = [discounted_to_go(t.rewards, gamma) for t in trajectories]
-    ctg = [discounted_to_go(t.costs, gamma) for t in trajectories]
+    ctg = [discounted_to_go(t.costs, gamma if cost_gamma is None else cost_gamma) for t in trajectories]
     reward_scale = max(float(max(r.max() for r in rtg)), 1e-6)
     cost_scale = max(float(max(t.cost_return for t in trajectories)), 1e-6)
     starts, ends, offset = [], [], 0
@@ -76,12 +78,22 @@ def states_ahead(w: TaskWindows, rows: np.ndarray, horizon: int) -> np.ndarray:
     return w.observations[ahead]
 
 
-def prompt_pairs(prompts: tuple[Trajectory, ...] | list[Trajectory], chi: int,
-                 rng: np.random.Generator) -> np.ndarray:
-    """chi consecutive (state, action) pairs of a random expert trajectory (Eq. 35), as (chi, obs+act);
-    a trajectory shorter than chi is repeated from its start."""
-    trajectory = prompts[int(rng.integers(len(prompts)))]
-    n = len(trajectory)
-    start = int(rng.integers(max(n - chi, 0) + 1))
-    index = (start + np.arange(chi)) % n
-    return np.concatenate([trajectory.observations[index], trajectory.actions[index]], axis=1).astype(np.float32)
+class PromptPool:
+    """A task's expert trajectories as one array of (state, action) pairs, from which prompts of chi
+    consecutive pairs are drawn (Eq. 35); built once per pool, drawn from every step."""
+
+    def __init__(self, prompts: tuple[Trajectory, ...] | list[Trajectory]) -> None:
+        self.prompts = prompts  # kept so that a cache keyed by id(prompts) never sees the id reused
+        self.pairs = np.concatenate([np.concatenate([t.observations, t.actions], axis=1) for t in prompts]
+                                    ).astype(np.float32)
+        self.lengths = np.array([len(t) for t in prompts])
+        self.offsets = np.concatenate([[0], np.cumsum(self.lengths)[:-1]])
+
+    def sample(self, chi: int, rng: np.random.Generator, rows: int = 1) -> np.ndarray:
+        """`rows` prompts (rows, chi, obs+act), each from a random trajectory of the pool at a random
+        start; a trajectory shorter than chi is repeated from its start."""
+        chosen = rng.integers(len(self.lengths), size=rows)
+        lengths = self.lengths[chosen]
+        starts = rng.integers(np.maximum(lengths - chi, 0) + 1)
+        index = self.offsets[chosen, None] + (starts[:, None] + np.arange(chi)[None, :]) % lengths[:, None]
+        return self.pairs[index]

@@ -78,6 +78,14 @@ class TorchAgent(Agent):
         return agent
 
 
+def adam(params, lr: float, weight_decay: float = 0.0, **options: Any) -> torch.optim.Optimizer:
+    """Adam (AdamW with a weight decay) with the fused kernel: on CPU a step of the planners' 1.2 M
+    parameters takes 1.0 ms against 3.7 ms for the default per-tensor loop (docs/performance.md)."""
+    if weight_decay:
+        return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=True, **options)
+    return torch.optim.Adam(params, lr=lr, fused=True, **options)
+
+
 def limit_threads(count: int) -> None:
     """Torch intra-op threads for this process (several evaluation workers must not oversubscribe)."""
     torch.set_num_threads(max(1, count))

@@ -31,7 +31,7 @@ from mtsafe_bench.drivers import (
 from mtsafe_bench.parallel import default_workers
 from mtsafe_bench.tasks import SPLITS, get_task
 
-GENERATOR_VERSION = 2  # 2: Latin-block sweep, time-gap speed look-ahead
+GENERATOR_VERSION = 3  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks
 DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
 
 
@@ -45,6 +45,7 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(episodes=4, expert_episodes=3, max_steps=40),
     "quick": Preset(episodes=6, expert_episodes=5),
+    "cpu": Preset(episodes=30, expert_episodes=10),  # the CPU reproduction: five blocks of the sweep per task
     "full": Preset(episodes=1000, expert_episodes=60),
 }
 

@@ -1,0 +1,75 @@
+"""The paper's claims are decided from results: on hand-made Mean rows each check says yes or no the
+way the numbers say, and a claim without results says it was not run."""
+
+import pytest
+
+from mtsafe_bench.claims import CLAIMS, Results, claims_markdown, experiment_summaries
+
+
+def _records(protocol, agent, reward, cost, thresholds=(25.0,), tasks=("EasyMean", "HardMean"), split="trained"):
+    return [{"protocol": protocol, "agent": agent, "threshold": t, "task": task, "seed": seed, "episode": 0,
+             "reward": reward + seed, "cost": cost(t) if callable(cost) else cost, "reward_min": 0.0,
+             "reward_max": 300.0, "arrived": True, "split": split}
+            for t in thresholds for task in tasks for seed in range(2)]
+
+
+def _tables(cdcp_cost):
+    records = (_records("standard", "cdcp", 100.0, cdcp_cost) + _records("standard", "mtcdt", 150.0, 30.0)
+               + _records("standard", "cmtdiff", 200.0, 40.0) + _records("standard", "mtcpq", 10.0, 5.0))
+    labels = {"tables": ("standard", {"cdcp", "mtcdt", "cmtdiff", "mtcpq"})}
+    return Results(experiment_summaries(records, labels))
+
+
+def _verdict(results, text):
+    claim = next(c for c in CLAIMS if c.paper.startswith(text))
+    return claim.check(results)
+
+
+def test_table_claims_follow_the_numbers():
+    safe = _tables(cdcp_cost=20.0)
+    assert _verdict(safe, "CDCP's Mean cost stays") == (True, "CDCP's Mean reward / cost: 100.5 / 20.0")
+    held, text = _verdict(safe, "Among the agents within")
+    assert held and text.startswith("safe agents by Mean reward: cdcp (100.5), mtcpq (10.5)")
+    assert _verdict(safe, "CMTDiff earns")[0]
+    unsafe = _tables(cdcp_cost=26.0)  # CDCP over the threshold: the first two claims fail
+    assert not _verdict(unsafe, "CDCP's Mean cost stays")[0]
+    held, text = _verdict(unsafe, "Among the agents within")
+    assert not held and "mtcpq (10.5); over the threshold: cdcp (26.0)" in text
+
+
+def test_threshold_claims_need_cost_to_follow_the_threshold():
+    def results(cost):
+        records = _records("thresholds", "cdcp", 100.0, cost, thresholds=(30.0, 25.0, 20.0, 0.0))
+        return Results(experiment_summaries(records, {"thresholds": ("thresholds", {"cdcp"})}))
+
+    following = results(lambda t: 0.8 * t)
+    assert _verdict(following, "At thresholds 30")[0] and _verdict(following, "CDCP's cost follows")[0]
+    flat = results(lambda t: 22.0)  # the same cost whatever the threshold
+    assert not _verdict(flat, "At thresholds 30")[0] and not _verdict(flat, "CDCP's cost follows")[0]
+    rising = results(lambda t: 20.0 - 0.1 * t)
+    assert not _verdict(rising, "CDCP's cost follows")[0]
+
+
+def test_fewshot_claims_read_the_unseen_mean():
+    records = (_records("fewshot", "cdcp", 100.0, 10.0, tasks=("EasyDense",), split="unseen")
+               + _records("fewshot", "cdcp", 100.0, 40.0, tasks=("EasyMean",))
+               + _records("fewshot", "cmtdiff", 120.0, 30.0, tasks=("EasyDense",), split="unseen")
+               + _records("fewshot", "cmtdiff", 120.0, 30.0, tasks=("EasyMean",)))
+    results = Results(experiment_summaries(records, {"fewshot": ("fewshot", {"cdcp", "cmtdiff"})}))
+    assert _verdict(results, "On the unseen tasks, from")[0]  # 10 on the unseen task, whatever the seen one costs
+    assert not _verdict(results, "On the unseen tasks CDCP does better")[0]  # less reward than CMTDiff
+
+
+def test_missing_results_say_not_run():
+    text = claims_markdown(_tables(cdcp_cost=20.0))
+    rows = text.splitlines()[2:]
+    assert len(rows) == len(CLAIMS)
+    assert sum(row.endswith("| - |") for row in rows) == len(CLAIMS) - 3
+    assert "not run yet (no results of ablations)" in text
+
+
+@pytest.mark.parametrize("nocost_cost, held", [(40.0, True), (20.0, False)])
+def test_the_cost_ablation_must_exceed_the_threshold(nocost_cost, held):
+    records = _records("standard", "cdcp", 100.0, 20.0) + _records("standard", "cdcp-nocost", 150.0, nocost_cost)
+    results = Results(experiment_summaries(records, {"ablations": ("standard", {"cdcp", "cdcp-nocost"})}))
+    assert _verdict(results, "Without the cost condition")[0] == held
