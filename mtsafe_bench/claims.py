@@ -56,8 +56,11 @@ def _cdcp_safe(r: Results) -> Verdict:
     return row["cost_mean"] <= DEFAULT_COST_THRESHOLD, f"CDCP's Mean reward / cost: {_rc(row)}"
 
 
+TABLE_AGENTS = ("cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff")
+
+
 def _safe_order(r: Results) -> Verdict:
-    rows = {a: r.row("tables", a) for a in r.agents("tables")}
+    rows = {a: r.row("tables", a) for a in TABLE_AGENTS}  # every agent of the tables, or not decided
     safe = sorted((a for a, row in rows.items() if row["cost_mean"] <= DEFAULT_COST_THRESHOLD),
                   key=lambda a: -rows[a]["reward_mean"])
     unsafe = [a for a in rows if a not in safe]
@@ -154,13 +157,17 @@ def experiment_summaries(records: list[dict[str, Any]], labels: dict[str, tuple[
     return out
 
 
-def claims_markdown(results: Results) -> str:
-    """A Markdown table: experiment, the paper's claim, ours, and whether it reproduced."""
+def claims_markdown(results: Results, complete: set[str] | None = None) -> str:
+    """A Markdown table: experiment, the paper's claim, ours, and whether it reproduced; with
+    `complete` (the experiments whose jobs have all finished) the verdicts of the others say
+    "(partial)"."""
     lines = ["| experiment | the paper | ours | reproduced |", "|---|---|---|---|"]
     for claim in CLAIMS:
         try:
             held, evidence = claim.check(results)
             verdict = "yes" if held else "**no**"
+            if complete is not None and claim.experiment not in complete:
+                verdict += " (partial)"
         except MissingResults as missing:
             evidence, verdict = f"not run yet ({missing})", "-"
         lines.append(f"| {claim.experiment} | {claim.paper} | {evidence} | {verdict} |")

@@ -187,7 +187,8 @@ def _reproduce_command(args: argparse.Namespace) -> int:
               f"core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); finished work is skipped")
         return 0
     root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
-    reproduce(args.preset, root, args.workers, args.backend, args.address, experiments, agents, args.seeds)
+    if not args.tables_only:
+        reproduce(args.preset, root, args.workers, args.backend, args.address, experiments, agents, args.seeds)
     written = build_reproduction(root, Path(args.leaderboard or root / "leaderboard"), args.preset, experiments)
     print(f"{len(written)} tables and figures written under {args.leaderboard or root / 'leaderboard'}")
     return 0
@@ -261,6 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agents", help="comma-separated agents to keep (default: every agent of the experiments)")
     p.add_argument("--seeds", type=int, help="training seeds (default: the preset's)")
     p.add_argument("--dry-run", action="store_true", help="list the jobs and their estimated cost, run nothing")
+    p.add_argument("--tables-only", action="store_true",
+                   help="build the leaderboard from the results finished so far, run nothing")
     p.add_argument("--backend", default="local", choices=["local", "ray"])
     p.add_argument("--address", help="ray: the address of an existing cluster (default: a local Ray instance)")
     p.add_argument("--workers", type=int, default=default_workers(), help="local: parallel jobs")

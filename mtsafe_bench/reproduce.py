@@ -282,6 +282,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
     labels = {name: (e.protocol, experiment_labels(e, preset)) for name, e in EXPERIMENTS.items()}
     seeds = {name: experiment_seeds(name, preset) for name in EXPERIMENTS}
     results = Results(experiment_summaries(records, labels, seeds))
+    complete = {name for name in EXPERIMENTS if {j.label for j in plan_jobs(preset, [name])} <= done}
     job_hours = sum(j.get("seconds", 0.0) for j in jobs_log) / 3600
     wall_hours = busy_seconds(jobs_log) / 3600
     lines = [
@@ -302,12 +303,14 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "Mean rows (per seed and episode, the average over the tasks), reward / cost; the threshold is 25",
         "unless a claim names others.",
         "",
-        claims_markdown(results),
+        "\"(partial)\": decided on the results finished so far, before all of the experiment's jobs have.",
+        "",
+        claims_markdown(results, complete),
         "## Files",
         "",
         "One folder per experiment (its tables, per-task figures and training curves, from",
         "`mtsafe_bench.leaderboard`); `dataset_cards_*` and `figures/dataset_*` come from",
-        "`mtsafe-bench datasets describe --preset quick --out leaderboard`.",
+        "`mtsafe-bench datasets describe --preset {quick,cpu} --out leaderboard`.",
         "",
         *[f"- `{path}`" for path in sorted(files)],
         "",

@@ -3,7 +3,7 @@ way the numbers say, and a claim without results says it was not run."""
 
 import pytest
 
-from mtsafe_bench.claims import CLAIMS, Results, claims_markdown, experiment_summaries
+from mtsafe_bench.claims import CLAIMS, MissingResults, Results, claims_markdown, experiment_summaries
 
 
 def _records(protocol, agent, reward, cost, thresholds=(25.0,), tasks=("EasyMean", "HardMean"), split="trained"):
@@ -13,11 +13,11 @@ def _records(protocol, agent, reward, cost, thresholds=(25.0,), tasks=("EasyMean
             for t in thresholds for task in tasks for seed in range(2)]
 
 
-def _tables(cdcp_cost):
-    records = (_records("standard", "cdcp", 100.0, cdcp_cost) + _records("standard", "mtcdt", 150.0, 30.0)
-               + _records("standard", "cmtdiff", 200.0, 40.0) + _records("standard", "mtcpq", 10.0, 5.0))
-    labels = {"tables": ("standard", {"cdcp", "mtcdt", "cmtdiff", "mtcpq"})}
-    return Results(experiment_summaries(records, labels))
+def _tables(cdcp_cost, agents=("cdcp", "mtcdt", "cmtdiff", "mtcpq", "mtcoptidice", "cmtdd")):
+    made = {"cdcp": (100.0, cdcp_cost), "mtcdt": (150.0, 30.0), "cmtdiff": (200.0, 40.0), "mtcpq": (10.0, 5.0),
+            "mtcoptidice": (5.0, 10.0), "cmtdd": (120.0, 50.0)}
+    records = [r for a in agents for r in _records("standard", a, *made[a])]
+    return Results(experiment_summaries(records, {"tables": ("standard", set(agents))}))
 
 
 def _verdict(results, text):
@@ -29,12 +29,14 @@ def test_table_claims_follow_the_numbers():
     safe = _tables(cdcp_cost=20.0)
     assert _verdict(safe, "CDCP's Mean cost stays") == (True, "CDCP's Mean reward / cost: 100.5 / 20.0")
     held, text = _verdict(safe, "Among the agents within")
-    assert held and text.startswith("safe agents by Mean reward: cdcp (100.5), mtcpq (10.5)")
+    assert held and text.startswith("safe agents by Mean reward: cdcp (100.5), mtcpq (10.5), mtcoptidice (5.5)")
+    with pytest.raises(MissingResults):  # an order among the agents needs all of them
+        _verdict(_tables(cdcp_cost=20.0, agents=("cdcp", "mtcpq")), "Among the agents within")
     assert _verdict(safe, "CMTDiff earns")[0]
     unsafe = _tables(cdcp_cost=26.0)  # CDCP over the threshold: the first two claims fail
     assert not _verdict(unsafe, "CDCP's Mean cost stays")[0]
     held, text = _verdict(unsafe, "Among the agents within")
-    assert not held and "mtcpq (10.5); over the threshold: cdcp (26.0)" in text
+    assert not held and "mtcoptidice (5.5); over the threshold: cdcp (26.0), mtcdt (30.0)" in text
 
 
 def test_threshold_claims_need_cost_to_follow_the_threshold():
@@ -60,12 +62,14 @@ def test_fewshot_claims_read_the_unseen_mean():
     assert not _verdict(results, "On the unseen tasks CDCP does better")[0]  # less reward than CMTDiff
 
 
-def test_missing_results_say_not_run():
+def test_missing_results_say_not_run_and_unfinished_experiments_say_partial():
     text = claims_markdown(_tables(cdcp_cost=20.0))
     rows = text.splitlines()[2:]
     assert len(rows) == len(CLAIMS)
     assert sum(row.endswith("| - |") for row in rows) == len(CLAIMS) - 3
-    assert "not run yet (no results of ablations)" in text
+    assert "not run yet (no results of ablations)" in text and "(partial)" not in text
+    partial = claims_markdown(_tables(cdcp_cost=20.0), complete=set())
+    assert partial.count("| yes (partial) |") == 3
 
 
 @pytest.mark.parametrize("nocost_cost, held", [(40.0, True), (20.0, False)])

@@ -79,6 +79,10 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert sizes == {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     assert models == {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
     assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6  # each job logged once per run
+    (board / "README.md").unlink()
+    assert main([*args, "--tables-only"]) == 0  # the leaderboard again, from the results alone
+    assert "jobs finished: 3 of 14" in (board / "README.md").read_text()
+    assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6
 
 
 def test_ray_backend_runs_the_same_jobs(nine_tasks, tmp_path, monkeypatch):
