@@ -71,7 +71,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert "jobs finished: 3 of 14" in readme and "`tables/table_standard.md`" in readme
     claim_rows = [line for line in readme.splitlines() if line.startswith("| tables |")]
     assert len(claim_rows) == 3 and "CDCP's Mean reward / cost: " in claim_rows[0]
-    assert claim_rows[0].endswith(("| yes |", "| **no** |"))
+    assert claim_rows[0].endswith(("| yes (partial) |", "| **no** (partial) |"))  # 2 of the 6 table agents ran
     assert "not run yet (no results of fewshot)" in readme
     sizes = {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     models = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
