@@ -17,6 +17,7 @@ import pandas as pd
 
 from mtsafe_bench.aggregate import results_frame, summary
 from mtsafe_bench.protocols import DEFAULT_COST_THRESHOLD
+from mtsafe_bench.reproduce import TABLE_AGENTS
 
 
 class MissingResults(LookupError):
@@ -54,9 +55,6 @@ Verdict = tuple[bool, str]  # (reproduced?, our evidence in words and numbers)
 def _cdcp_safe(r: Results) -> Verdict:
     row = r.row("tables", "cdcp")
     return row["cost_mean"] <= DEFAULT_COST_THRESHOLD, f"CDCP's Mean reward / cost: {_rc(row)}"
-
-
-TABLE_AGENTS = ("cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff")
 
 
 def _safe_order(r: Results) -> Verdict:
