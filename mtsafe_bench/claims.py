@@ -40,10 +40,6 @@ class Results:
             raise MissingResults(f"no {task} row of {agent} at threshold {threshold:g} in {experiment}")
         return match.iloc[0].to_dict()
 
-    def agents(self, experiment: str) -> list[str]:
-        table = self.by_experiment.get(experiment)
-        return [] if table is None else list(dict.fromkeys(table["agent"]))
-
 
 def _rc(row: dict[str, Any]) -> str:
     return f"{row['reward_mean']:.1f} / {row['cost_mean']:.1f}"
