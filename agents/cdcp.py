@@ -93,9 +93,10 @@ class CDCPAgent(DiffusionPlanner):
     """CDCP: conditional diffusion over action sequences with text + trajectory prompts."""
 
     EVAL_KEYS = PLANNER_EVAL_KEYS
-    # at the CPU presets the current state also enters every action token (docs/agents.md, "Second round")
-    PRESETS = planner_presets(PAPER, {"cpu": {**_SYNC_LR, "state_in_actions": True},
-                                      "quick": {**_SYNC_LR, "state_in_actions": True},
+    # at the CPU presets the current state also enters every action token (docs/agents.md, "Second round"),
+    # and Eq. 03's kappa is 1.5: the cost condition then holds the planner back ("Fifth round")
+    PRESETS = planner_presets(PAPER, {"cpu": {**_SYNC_LR, "state_in_actions": True, "guidance_scale": 1.5},
+                                      "quick": {**_SYNC_LR, "state_in_actions": True, "guidance_scale": 1.5},
                                       "tiny": {"gradsync_lr": 2e-3}})
 
     def state_context(self) -> str | None:

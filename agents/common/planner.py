@@ -82,7 +82,11 @@ class PlannerConfig:
 # trains on the quick datasets in well under an hour on 2 cores (docs/agents.md, docs/performance.md).
 CPU_SIZES: dict[str, Any] = dict(width=128, layers=3, inner=512, dropout=0.0, diffusion_steps=100, horizon=8,
                                  prompt_pairs=5, batch_per_task=16, lr=5e-4, sampler="ddim", sampling_steps=5,
-                                 steps=6000, checkpoint_every=1000, device="cpu")
+                                 steps=6000, checkpoint_every=1000, device="cpu",
+                                 # test-time R and C: the paper's 0.9 asks for more reward-to-go than 90% of
+                                 # our windows show, safe or not, and the planners drove into collisions
+                                 # (docs/agents.md, "Fifth round"); evaluation-only, so no retraining
+                                 eta_reward=0.3, eta_cost=0.3)
 QUICK_SIZES = {**CPU_SIZES, **dict(width=64, layers=2, inner=256, prompt_pairs=4, batch_per_task=8, steps=1500,
                                    checkpoint_every=500, sampling_steps=3, ema_decay=0.99)}
 TINY_SIZES = {**QUICK_SIZES, **dict(width=32, layers=1, inner=64, diffusion_steps=20, horizon=4, prompt_pairs=3,
