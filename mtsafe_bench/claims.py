@@ -137,15 +137,12 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
-def experiment_summaries(records: list[dict[str, Any]], labels: dict[str, tuple[str, set[str]]],
-                         seeds: dict[str, int] | None = None) -> dict[str, pd.DataFrame]:
-    """Summary rows per experiment from `records`; `labels`: experiment -> (protocol, agent labels);
-    `seeds`: experiment -> number of training seeds it takes (default: all)."""
+def experiment_summaries(records: dict[str, list[dict[str, Any]]]) -> dict[str, pd.DataFrame]:
+    """Summary rows per experiment from its records (`reproduce.experiment_records`: its agents,
+    protocol, seeds and current configuration); training curves are left out."""
     out = {}
-    for name, (protocol, agents) in labels.items():
-        n_seeds = (seeds or {}).get(name)
-        chosen = [r for r in records if r["agent"] in agents and r["protocol"] == protocol and "train_step" not in r
-                  and (n_seeds is None or r["seed"] < n_seeds)]
+    for name, rows in records.items():
+        chosen = [r for r in rows if "train_step" not in r]
         if chosen:
             out[name] = summary(results_frame(chosen))
     return out

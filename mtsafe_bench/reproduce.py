@@ -233,12 +233,22 @@ def _ray(jobs: list[Job], preset: str, root: Path, address: str | None, finished
         finished(ray.get(ready[0]))
 
 
-def experiment_labels(experiment: Experiment, preset: str) -> set[str]:
-    """The agent labels an experiment's results carry (`RunPlan.label`)."""
+def experiment_records(records: Sequence[dict[str, Any]], name: str, preset: str) -> list[dict[str, Any]]:
+    """The records experiment `name` is built from: the results of its agents under its protocol and
+    their training curves, of its seeds, made with the configuration its jobs run now. A result of a
+    superseded configuration (say, before an evaluation-only setting changed, so the same label) or
+    of the same agent under another protocol's model (CDCP's few-shot curves) stays on disk but is
+    left out: each record's `config_hash` must be its plan's."""
     from mtsafe_bench.runner import plan_run
 
-    return {plan_run(agent, experiment.protocol, REPRODUCE_PRESETS[preset], dict(config)).label
-            for agent, config in experiment.entries}
+    experiment = EXPERIMENTS[name]
+    current = {}
+    for agent, config in experiment.entries:
+        plan = plan_run(agent, experiment.protocol, REPRODUCE_PRESETS[preset], dict(config), select=True)
+        current[plan.label] = plan.config_hash
+    n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
+    return [r for r in records if current.get(r["agent"]) == r.get("config_hash") and r["seed"] < n_seeds
+            and (r["protocol"] == experiment.protocol or "train_step" in r)]
 
 
 def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence[str] | None = None) -> list[Path]:
@@ -252,12 +262,8 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
     written: list[Path] = []
     for name in experiments or EXPERIMENTS:
         experiment = EXPERIMENTS[name]
-        labels = experiment_labels(experiment, preset)
-        n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
-        chosen = [r for r in records if r["agent"] in labels and r["seed"] < n_seeds
-                  and (r["protocol"] == experiment.protocol or "train_step" in r)]
         # curves are shared by the protocols of one model: show them under this experiment's protocol
-        chosen = [{**r, "protocol": experiment.protocol} for r in chosen]
+        chosen = [{**r, "protocol": experiment.protocol} for r in experiment_records(records, name, preset)]
         if any("train_step" not in r for r in chosen):
             written += build_leaderboard(chosen, Path(out) / name)
     readme = Path(out) / "README.md"
@@ -279,9 +285,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
     planned = plan_jobs(preset)
     done = {j["job"] for j in jobs_log}
     versions = sorted({r.get("code_version", "?") for r in records} | {j.get("code_version", "?") for j in jobs_log})
-    labels = {name: (e.protocol, experiment_labels(e, preset)) for name, e in EXPERIMENTS.items()}
-    seeds = {name: experiment_seeds(name, preset) for name in EXPERIMENTS}
-    results = Results(experiment_summaries(records, labels, seeds))
+    results = Results(experiment_summaries({name: experiment_records(records, name, preset) for name in EXPERIMENTS}))
     complete = {name for name in EXPERIMENTS if {j.label for j in plan_jobs(preset, [name])} <= done}
     job_hours = sum(j.get("seconds", 0.0) for j in jobs_log) / 3600
     wall_hours = busy_seconds(jobs_log) / 3600

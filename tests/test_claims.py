@@ -17,7 +17,7 @@ def _tables(cdcp_cost, agents=("cdcp", "mtcdt", "cmtdiff", "mtcpq", "mtcoptidice
     made = {"cdcp": (100.0, cdcp_cost), "mtcdt": (150.0, 30.0), "cmtdiff": (200.0, 40.0), "mtcpq": (10.0, 5.0),
             "mtcoptidice": (5.0, 10.0), "cmtdd": (120.0, 50.0)}
     records = [r for a in agents for r in _records("standard", a, *made[a])]
-    return Results(experiment_summaries(records, {"tables": ("standard", set(agents))}))
+    return Results(experiment_summaries({"tables": records}))
 
 
 def _verdict(results, text):
@@ -42,7 +42,7 @@ def test_table_claims_follow_the_numbers():
 def test_threshold_claims_need_cost_to_follow_the_threshold():
     def results(cost):
         records = _records("thresholds", "cdcp", 100.0, cost, thresholds=(30.0, 25.0, 20.0, 0.0))
-        return Results(experiment_summaries(records, {"thresholds": ("thresholds", {"cdcp"})}))
+        return Results(experiment_summaries({"thresholds": records}))
 
     following = results(lambda t: 0.8 * t)
     assert _verdict(following, "At thresholds 30")[0] and _verdict(following, "CDCP's cost follows")[0]
@@ -57,7 +57,7 @@ def test_fewshot_claims_read_the_unseen_mean():
                + _records("fewshot", "cdcp", 100.0, 40.0, tasks=("EasyMean",))
                + _records("fewshot", "cmtdiff", 120.0, 30.0, tasks=("EasyDense",), split="unseen")
                + _records("fewshot", "cmtdiff", 120.0, 30.0, tasks=("EasyMean",)))
-    results = Results(experiment_summaries(records, {"fewshot": ("fewshot", {"cdcp", "cmtdiff"})}))
+    results = Results(experiment_summaries({"fewshot": records}))
     assert _verdict(results, "On the unseen tasks, from")[0]  # 10 on the unseen task, whatever the seen one costs
     assert not _verdict(results, "On the unseen tasks CDCP does better")[0]  # less reward than CMTDiff
 
@@ -75,5 +75,5 @@ def test_missing_results_say_not_run_and_unfinished_experiments_say_partial():
 @pytest.mark.parametrize("nocost_cost, held", [(40.0, True), (20.0, False)])
 def test_the_cost_ablation_must_exceed_the_threshold(nocost_cost, held):
     records = _records("standard", "cdcp", 100.0, 20.0) + _records("standard", "cdcp-nocost", 150.0, nocost_cost)
-    results = Results(experiment_summaries(records, {"ablations": ("standard", {"cdcp", "cdcp-nocost"})}))
+    results = Results(experiment_summaries({"ablations": records}))
     assert _verdict(results, "Without the cost condition")[0] == held

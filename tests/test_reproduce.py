@@ -4,7 +4,7 @@ dry run, a smoke run end to end with its leaderboard, resume, and the Ray backen
 import pytest
 
 from mtsafe_bench.cli import main
-from mtsafe_bench.reproduce import TABLE_AGENTS, busy_seconds, plan_jobs, reproduce
+from mtsafe_bench.reproduce import TABLE_AGENTS, busy_seconds, experiment_records, plan_jobs, reproduce
 from mtsafe_bench.results import read_results
 from mtsafe_bench.tasks import TASKS
 
@@ -34,6 +34,24 @@ def test_wall_time_is_the_union_of_the_jobs_intervals():
     log = [{"finished_unix": 10.0, "seconds": 10.0}, {"finished_unix": 15.0, "seconds": 10.0},  # overlap: 0-15
            {"finished_unix": 100.0, "seconds": 20.0}, {"finished_unix": 90.0, "seconds": 5.0}]  # a gap, one inside
     assert busy_seconds(log) == 15.0 + 20.0
+
+
+def test_an_experiment_reads_only_its_current_configuration():
+    """Results of a superseded setting (same label, older config hash) and the same agent's curves
+    under another protocol's model stay out of the tables; the current results and curves go in."""
+    from mtsafe_bench.runner import plan_run
+
+    current = plan_run("cdcp", "standard", "smoke", select=True).config_hash
+    fewshot = plan_run("cdcp", "fewshot", "smoke", select=True).config_hash
+    assert current != fewshot
+
+    def record(config_hash, protocol="standard", seed=0, **extra):
+        return {"agent": "cdcp", "config_hash": config_hash, "protocol": protocol, "seed": seed, **extra}
+
+    records = [record(current), record("superseded"), record(current, train_step=10),
+               record(fewshot, protocol="fewshot", train_step=10), record(current, protocol="thresholds"),
+               {**record(current), "agent": "cmtdiff"}]
+    assert experiment_records(records, "tables", "smoke") == [records[0], records[2]]
 
 
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
