@@ -174,19 +174,20 @@ def _reproduce_command(args: argparse.Namespace) -> int:
     experiments = args.only.split(",") if args.only else None
     agents = args.agents.split(",") if args.agents else None
     jobs = plan_jobs(args.preset, experiments, agents, args.seeds)
+    root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
     if args.dry_run:
         total = {"train_s": 0.0, "eval_s": 0.0}
         for job in jobs:
-            cost = estimate_seconds(job, args.preset)
+            cost = estimate_seconds(job, args.preset, root)
             total = {k: total[k] + cost[k] for k in total}
             used = ", ".join(f"{e} ({p})" for e, p in job.evaluations)
             print(f"{job.label:42s} train ~{cost['train_s'] / 60:6.1f} min  evaluate ~{cost['eval_s'] / 60:6.1f} min"
                   f"  for {used}")
         hours = (total["train_s"] + total["eval_s"]) / 3600
         print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments; estimated {hours:.1f} h of one "
-              f"core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); finished work is skipped")
+              f"core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); trained models under "
+              f"{root} are not trained again, finished episodes are skipped")
         return 0
-    root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
     if not args.tables_only:
         reproduce(args.preset, root, args.workers, args.backend, args.address, experiments, agents, args.seeds)
     written = build_reproduction(root, Path(args.leaderboard or root / "leaderboard"), args.preset, experiments)

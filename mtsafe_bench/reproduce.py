@@ -122,16 +122,23 @@ def _check_preset(preset: str) -> str:
     return preset
 
 
-def estimate_seconds(job: Job, preset: str) -> dict[str, float]:
-    """A rough cost of a job: training steps x the agent's measured seconds per step, evaluation
-    episodes x steps per episode x seconds per environment step (docs/performance.md)."""
+def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[str, float]:
+    """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
+    model is already trained under `root`), evaluation episodes x steps per episode x seconds per
+    environment step (docs/performance.md)."""
     from mtsafe_bench.registry import get_agent
+    from mtsafe_bench.runner import plan_run
 
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     entry = get_agent(job.agent)
     config = entry.cls.resolve_config({**entry.overrides, **dict(job.config)}, run_preset.agent)
     step_seconds = STEP_SECONDS.get(entry.cls.__name__, {}).get(run_preset.agent, DEFAULT_STEP_SECONDS)
     training = float(config.get("steps", 0) or 0) * step_seconds
+    if root is not None:
+        protocol = EXPERIMENTS[job.evaluations[0][0]].protocol
+        plan = plan_run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config), root=Path(root))
+        if (plan.model_dir(job.seed) / "model").exists():
+            training = 0.0
     episodes = 0
     for protocol_name in dict.fromkeys(p for _, p in job.evaluations):  # a protocol's results are shared
         protocol = get_protocol(protocol_name)

@@ -59,6 +59,15 @@ def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     printed = capsys.readouterr().out
     assert "cmtdd s2" in printed and "36 jobs of 5 experiments" in printed and "estimated" in printed
     assert not any(tmp_path.iterdir())
+    # a model already trained under --out costs no training in the estimate
+    from mtsafe_bench.runner import plan_run
+
+    model = plan_run("cmtdd", "standard", "cpu", root=tmp_path).model_dir(2) / "model"
+    model.mkdir(parents=True)
+    assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path), "--agents", "cmtdd"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    lines = {line.split(" train")[0].strip(): line for line in printed if " train ~" in line}
+    assert "train ~   0.0 min" in lines["cmtdd s2"] and "train ~   0.0 min" not in lines["cmtdd s1"]
 
 
 @pytest.fixture(scope="module")
