@@ -290,7 +290,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
 
     jobs_log = read_results(Path(root) / JOB_LOG)
     planned = plan_jobs(preset)
-    done = {j["job"] for j in jobs_log}
+    done = finished_jobs(planned, preset, jobs_log)
     versions = sorted({r.get("code_version", "?") for r in records} | {j.get("code_version", "?") for j in jobs_log})
     results = Results(experiment_summaries({name: experiment_records(records, name, preset) for name in EXPERIMENTS}))
     complete = {name for name in EXPERIMENTS if {j.label for j in plan_jobs(preset, [name])} <= done}
@@ -327,6 +327,23 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "",
     ]
     return "\n".join(lines)
+
+
+def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str, Any]]) -> set[str]:
+    """Labels of the `jobs` whose logged results include the results files of their current
+    configuration: a job logged before an evaluation-only setting changed is not finished any more."""
+    from mtsafe_bench.runner import plan_run
+
+    written: dict[str, set[tuple[str, ...]]] = {}
+    for entry in jobs_log:
+        written.setdefault(entry["job"], set()).update(Path(p).parts[-2:] for p in entry.get("results", []))
+    done = set()
+    for job in jobs:
+        current = {plan_run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config),
+                            select=True).results_path.parts[-2:] for _, protocol in job.evaluations}
+        if current <= written.get(job.label, set()):
+            done.add(job.label)
+    return done
 
 
 def busy_seconds(jobs_log: Sequence[dict[str, Any]]) -> float:

@@ -4,7 +4,14 @@ dry run, a smoke run end to end with its leaderboard, resume, and the Ray backen
 import pytest
 
 from mtsafe_bench.cli import main
-from mtsafe_bench.reproduce import TABLE_AGENTS, busy_seconds, experiment_records, plan_jobs, reproduce
+from mtsafe_bench.reproduce import (
+    TABLE_AGENTS,
+    busy_seconds,
+    experiment_records,
+    finished_jobs,
+    plan_jobs,
+    reproduce,
+)
 from mtsafe_bench.results import read_results
 from mtsafe_bench.tasks import TASKS
 
@@ -54,6 +61,17 @@ def test_an_experiment_reads_only_its_current_configuration():
     assert experiment_records(records, "tables", "smoke") == [records[0], records[2]]
 
 
+def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
+    from mtsafe_bench.runner import plan_run
+
+    jobs = [j for j in plan_jobs("smoke", ["tables"]) if j.agent == "cdcp"]
+    current = [str(plan_run("cdcp", p, "smoke", select=True).results_path) for _, p in jobs[0].evaluations]
+    log = [{"job": jobs[0].label, "results": ["runs/x/results/standard/cdcp-0123456789abcdef.jsonl"]}]
+    assert finished_jobs(jobs, "smoke", log) == set()
+    log.append({"job": jobs[0].label, "results": current})
+    assert finished_jobs(jobs, "smoke", log) == {jobs[0].label}
+
+
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
@@ -95,7 +113,9 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert {r["agent"] for r in records} == {"cdcp", "cdcp-nocost", "mtcdt"}
     # the front page: how it was made, the claims checked where their results exist
     readme = (board / "README.md").read_text()
-    assert "jobs finished: 3 of 14" in readme and "`tables/table_standard.md`" in readme
+    # of the 3 models only cdcp-nocost ran every evaluation it has in the whole reproduction: the
+    # others' threshold evaluations were not asked for
+    assert "jobs finished: 1 of 14" in readme and "`tables/table_standard.md`" in readme
     claim_rows = [line for line in readme.splitlines() if line.startswith("| tables |")]
     assert len(claim_rows) == 3 and "CDCP's Mean reward / cost: " in claim_rows[0]
     assert claim_rows[0].endswith(("| yes (partial) |", "| **no** (partial) |"))  # 2 of the 6 table agents ran
@@ -108,7 +128,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6  # each job logged once per run
     (board / "README.md").unlink()
     assert main([*args, "--tables-only"]) == 0  # the leaderboard again, from the results alone
-    assert "jobs finished: 3 of 14" in (board / "README.md").read_text()
+    assert "jobs finished: 1 of 14" in (board / "README.md").read_text()
     assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6
 
 
