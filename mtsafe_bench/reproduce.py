@@ -15,9 +15,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mtsafe_bench.protocols import get_protocol, get_run_preset
+
+if TYPE_CHECKING:
+    from mtsafe_bench.runner import RunPlan
 
 JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code version), under the run folder
 
@@ -122,12 +125,19 @@ def _check_preset(preset: str) -> str:
     return preset
 
 
+def job_plan(agent: str, config: dict[str, Any], protocol: str, preset: str, root: Path | None = None) -> RunPlan:
+    """The plan `run_job`'s call of `runner.run` makes for one of a job's protocols (model selection
+    on): the one place that knows it, so model paths and config hashes read here match the written ones."""
+    from mtsafe_bench.runner import plan_run
+
+    return plan_run(agent, protocol, REPRODUCE_PRESETS[preset], config, root=root, select=True)
+
+
 def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[str, float]:
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
     model is already trained under `root`), evaluation episodes x steps per episode x seconds per
     environment step (docs/performance.md)."""
     from mtsafe_bench.registry import get_agent
-    from mtsafe_bench.runner import plan_run
 
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     entry = get_agent(job.agent)
@@ -135,8 +145,7 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
     step_seconds = STEP_SECONDS.get(entry.cls.__name__, {}).get(run_preset.agent, DEFAULT_STEP_SECONDS)
     training = float(config.get("steps", 0) or 0) * step_seconds
     if root is not None:
-        protocol = EXPERIMENTS[job.evaluations[0][0]].protocol
-        plan = plan_run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config), root=Path(root))
+        plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, Path(root))
         if (plan.model_dir(job.seed) / "model").exists():
             training = 0.0
     episodes = 0
@@ -246,12 +255,10 @@ def experiment_records(records: Sequence[dict[str, Any]], name: str, preset: str
     superseded configuration (say, before an evaluation-only setting changed, so the same label) or
     of the same agent under another protocol's model (CDCP's few-shot curves) stays on disk but is
     left out: each record's `config_hash` must be its plan's."""
-    from mtsafe_bench.runner import plan_run
-
     experiment = EXPERIMENTS[name]
     current = {}
     for agent, config in experiment.entries:
-        plan = plan_run(agent, experiment.protocol, REPRODUCE_PRESETS[preset], dict(config), select=True)
+        plan = job_plan(agent, dict(config), experiment.protocol, preset)
         current[plan.label] = plan.config_hash
     n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
     return [r for r in records if current.get(r["agent"]) == r.get("config_hash") and r["seed"] < n_seeds
@@ -332,15 +339,13 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
 def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str, Any]]) -> set[str]:
     """Labels of the `jobs` whose logged results include the results files of their current
     configuration: a job logged before an evaluation-only setting changed is not finished any more."""
-    from mtsafe_bench.runner import plan_run
-
     written: dict[str, set[tuple[str, ...]]] = {}
     for entry in jobs_log:
         written.setdefault(entry["job"], set()).update(Path(p).parts[-2:] for p in entry.get("results", []))
     done = set()
     for job in jobs:
-        current = {plan_run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config),
-                            select=True).results_path.parts[-2:] for _, protocol in job.evaluations}
+        current = {job_plan(job.agent, dict(job.config), protocol, preset).results_path.parts[-2:]
+                   for _, protocol in job.evaluations}
         if current <= written.get(job.label, set()):
             done.add(job.label)
     return done
