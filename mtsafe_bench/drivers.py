@@ -9,7 +9,9 @@ produces is reproducible from the stored action. Parts:
 - speed: the Intelligent Driver Model towards `speed_factor` x the speed limit ahead, behind the
   nearest vehicle in the ego's path;
 - give way: before a road where the ego must yield, stop at the line while any vehicle's predicted
-  path comes within `conflict_distance` of the ego's within `yield_horizon` seconds (0: never yield).
+  path comes within `conflict_distance` of the ego's within `yield_horizon` seconds (0: never yield);
+- crossing cars: wherever a crossing car will be within 1 s counts as an obstacle ahead, for every
+  driver (an aggressive one does not give way, but does not drive into a car entering its path).
 The cautious and aggressive presets bracket the cost thresholds of the paper (20, 25, 30).
 """
 
@@ -25,6 +27,20 @@ from mtsafe_bench.geometry import LANE_WIDTH
 PREDICTION_STEP = 0.25  # [s]
 LOOK_RANGE = 70.0  # [m]
 STOP_SETBACK = 3.0  # [m] stop this far before a give-way line, clear of turning traffic
+YIELDING_MARGIN = 0.3  # [m] lateral clearance kept from a stopped car that gives way to the ego
+CROSSING_TIMES = np.array([0.5, 1.0])  # [s] ahead, where crossing cars are predicted (for every driver)
+CROSSING_RANGE = 30.0  # [m] crossing cars further away than this cannot reach the ego's path within 1 s
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A standing footprint: where a crossing car will be, for the leader search."""
+
+    position: np.ndarray
+    heading: float
+    LENGTH: float
+    WIDTH: float
+    speed: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -103,6 +119,7 @@ class RuleBasedDriver:
         self.target_lane: int | None = None
         self.lane_change_timer = 0.0
         self._surroundings: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
+        self._ghosts: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
@@ -114,6 +131,7 @@ class RuleBasedDriver:
         ego, tracker = env.vehicle, env.tracker
         state = tracker.locate(ego.position, ego.heading)
         self._surroundings = self._project_others(env)
+        self._ghosts = self._crossing_ghosts(env)
         self._choose_lane(env, state)
         steer = self._steering(env, state)
         accel = self._acceleration(env, state)
@@ -203,6 +221,24 @@ class RuleBasedDriver:
         progress, lateral = env.tracker.project(np.array([o.position for o in others]).reshape(-1, 2))
         return others, progress, lateral
 
+    @staticmethod
+    def _crossing_ghosts(env) -> tuple[list, np.ndarray, np.ndarray]:
+        """Where the moving vehicles that cross the ego's heading will be over the next CROSSING_TIMES,
+        as standing obstacles: every driver, however aggressive, brakes for a car about to enter its
+        path (a car that turned into the ego's path inside a junction caused every collision of the
+        version-3 MediumDense sweep)."""
+        ego, ghosts = env.vehicle, []
+        for v in env.road.vehicles:
+            if (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed")
+                    or abs(np.sin(v.heading - ego.heading)) < 0.5
+                    or np.linalg.norm(v.position - ego.position) > CROSSING_RANGE):
+                continue
+            positions, headings = v.predict_trajectory_constant_speed(CROSSING_TIMES)
+            ghosts += [Obstacle(np.asarray(x), float(h), v.LENGTH, v.WIDTH) for x, h in zip(positions, headings,
+                                                                                          strict=True)]
+        progress, lateral = env.tracker.project(np.array([g.position for g in ghosts]).reshape(-1, 2))
+        return ghosts, progress, lateral
+
     def _follower(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle behind the ego in `lane`, and its speed."""
         others, progress, lateral = self._surroundings
@@ -217,7 +253,9 @@ class RuleBasedDriver:
 
     def _leader(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle in the ego's path along `lane`, and the closing speed."""
-        others, progress, lateral = self._surroundings
+        (others, progress, lateral), (ghosts, ghost_progress, ghost_lateral) = self._surroundings, self._ghosts
+        others, progress, lateral = others + ghosts, np.concatenate([progress, ghost_progress]), np.concatenate(
+            [lateral, ghost_lateral])
         if not others:
             return float("inf"), 0.0
         tracker, ego = env.tracker, env.vehicle
@@ -229,8 +267,10 @@ class RuleBasedDriver:
             route_heading = float(np.interp(s, tracker.sample_progress, tracker.sample_headings))
             relative = o.heading - route_heading
             across = abs(np.sin(relative)) * o.LENGTH / 2 + abs(np.cos(relative)) * o.WIDTH / 2
-            # a car stopped to give way to the ego keeps no margin: it waits for the ego to pass
-            margin = 0.0 if getattr(o, "is_yielding", False) and o.speed < 1.0 else self.params.path_margin
+            # a car stopped to give way to the ego keeps a small margin: it waits for the ego to pass, and a
+            # full one would deadlock both (no margin at all let noisy aggressive drivers clip it)
+            yielding = getattr(o, "is_yielding", False) and o.speed < 1.0
+            margin = min(YIELDING_MARGIN, self.params.path_margin) if yielding else self.params.path_margin
             if ahead <= 0 or abs(r - ego_lateral) > ego.WIDTH / 2 + across + margin:
                 continue
             gap = ahead - (ego.LENGTH + o.LENGTH) / 2

@@ -57,6 +57,11 @@ REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 # Fewer training seeds for some experiments at a preset: at `cpu` the two figures take 2 seeds (a mean
 # and a spread) so that the whole reproduction fits 8 hours of 2 cores; Tables I-IV keep 3.
 SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2}}
+# Fewer evaluation episodes per task (and threshold) for some experiments at a preset. At `cpu` the
+# evaluations are most of the time (episodes of 400-600 steps at 0.02-0.04 s each, docs/performance.md):
+# Table III takes 1 per task and threshold (27 per threshold over 3 seeds, against Tables I-II's 81) and
+# the two figures, drawn from the training curves, 1 per task for their final models.
+EPISODE_CAPS: dict[str, dict[str, int]] = {"cpu": {"thresholds": 1, "ablations": 1, "p_beta": 1}}
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,23 @@ def experiment_seeds(name: str, preset: str) -> int:
     return min(seeds, SEED_CAPS.get(preset, {}).get(name, seeds))
 
 
+def experiment_episodes(name: str, preset: str) -> int:
+    """Evaluation episodes per task and threshold of an experiment at a preset: the run preset's or
+    protocol's, capped by EPISODE_CAPS."""
+    run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
+    episodes = run_preset.episodes or get_protocol(EXPERIMENTS[name].protocol).episodes
+    return min(episodes, EPISODE_CAPS.get(preset, {}).get(name, episodes))
+
+
+def protocol_episodes(job: Job, preset: str) -> dict[str, int]:
+    """Each of the job's protocols with its episodes per task: the most any experiment that reads
+    that protocol's results asks for (CDCP's standard results serve Tables I-II and the figures)."""
+    episodes: dict[str, int] = {}
+    for name, protocol in job.evaluations:
+        episodes[protocol] = max(episodes.get(protocol, 0), experiment_episodes(name, preset))
+    return episodes
+
+
 def _canonical(agent: str, config: tuple[tuple[str, Any], ...], preset: str) -> tuple[tuple[str, Any], ...]:
     """Config items without those equal to the agent's defaults at `preset` (so p_beta 0.8 is plain
     `cdcp`)."""
@@ -149,9 +171,9 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
         if (plan.model_dir(job.seed) / "model").exists():
             training = 0.0
     episodes = 0
-    for protocol_name in dict.fromkeys(p for _, p in job.evaluations):  # a protocol's results are shared
+    for protocol_name, per_task in protocol_episodes(job, preset).items():  # a protocol's results are shared
         protocol = get_protocol(protocol_name)
-        episodes += len(protocol.eval_tasks) * len(protocol.thresholds) * (run_preset.episodes or protocol.episodes)
+        episodes += len(protocol.eval_tasks) * len(protocol.thresholds) * per_task
     points = min(run_preset.curve_points, 1 + int(config.get("steps", 0) // max(config.get("checkpoint_every", 1), 1)))
     episodes += points * 9 * run_preset.curve_episodes
     steps_per_episode = run_preset.max_steps or EPISODE_STEPS
@@ -171,8 +193,11 @@ STEP_SECONDS: dict[str, dict[str, float]] = {
     "MTCDTAgent": {"cpu": 0.15, "tiny": 0.01, "paper": 1.0},
 }
 DEFAULT_STEP_SECONDS = 0.05
-EPISODE_STEPS = 300  # a typical episode length of the nine tasks (docs/tasks.md)
-EVAL_STEP_SECONDS = 0.013  # one environment step plus a diffusion planner's share, batched (docs/performance.md)
+# Measured in the `cpu` reproduction (two jobs at once, one thread each): agents that drive well take
+# 430-530 steps per episode, and an environment step plus the agent's share costs 0.016 s (MTCOptiDICE)
+# to 0.036 s (CDCP) of one core (docs/performance.md).
+EPISODE_STEPS = 450
+EVAL_STEP_SECONDS = 0.025
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
@@ -183,9 +208,9 @@ def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
     limit_threads(1)  # one job per core
     start = time.perf_counter()
     written = []
-    for _, protocol in job.evaluations:
+    for protocol, episodes in protocol_episodes(job, preset).items():
         plan = run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config), root=Path(root), workers=1,
-                   seeds=[job.seed], select=True)
+                   seeds=[job.seed], episodes=episodes, select=True)
         written.append(str(plan.results_path))
     return {"job": job.label, "results": written, "seconds": time.perf_counter() - start}
 
@@ -261,8 +286,9 @@ def experiment_records(records: Sequence[dict[str, Any]], name: str, preset: str
         plan = job_plan(agent, dict(config), experiment.protocol, preset)
         current[plan.label] = plan.config_hash
     n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
+    n_episodes = experiment_episodes(name, preset)  # and one with fewer episodes the tables' others
     return [r for r in records if current.get(r["agent"]) == r.get("config_hash") and r["seed"] < n_seeds
-            and (r["protocol"] == experiment.protocol or "train_step" in r)]
+            and ("train_step" in r or (r["protocol"] == experiment.protocol and r["episode"] < n_episodes))]
 
 
 def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence[str] | None = None) -> list[Path]:
@@ -315,6 +341,10 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         f"- jobs finished: {len(done & {j.label for j in planned})} of {len(planned)}; "
         f"wall time {wall_hours:.1f} h (while any job ran, over every run that resumed it); "
         f"job time {job_hours:.1f} h",
+        "- evaluation design: " + "; ".join(
+            f"{name} {experiment_seeds(name, preset)} seeds x {experiment_episodes(name, preset)} episodes per task"
+            + (" and threshold" if len(get_protocol(EXPERIMENTS[name].protocol).thresholds) > 1 else "")
+            for name in EXPERIMENTS),
         "",
         "## The paper's claims and ours",
         "",

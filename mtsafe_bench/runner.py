@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
-from mtsafe_bench.datasets import build, load_experts, store
+from mtsafe_bench.datasets import GENERATOR_VERSION, build, load_experts, store
 from mtsafe_bench.datasets.collection import SCENE_LENGTH
 from mtsafe_bench.parallel import default_workers, parallel_map
 from mtsafe_bench.protocols import Protocol, RunPreset, get_protocol, get_run_preset
@@ -68,11 +68,13 @@ class RunPlan:
     @property
     def model_hash(self) -> str:
         """What the trained model depends on: evaluation-only settings (`Agent.EVAL_KEYS`, e.g. the
-        sampler) are left out, so changing them re-evaluates the same model without retraining."""
+        sampler) are left out, so changing them re-evaluates the same model without retraining. A new
+        version of the data generator retrains it: the preset's name alone names other data then."""
         cls = self.entry.cls
         training = {k: v for k, v in self.config.items() if k not in cls.EVAL_KEYS}
         return store.config_hash({"class": f"{cls.__module__}.{cls.__qualname__}", "config": training,
-                                  "dataset": self.preset.dataset, "train_threshold": self.protocol.train_threshold,
+                                  "dataset": self.preset.dataset, "generator_version": GENERATOR_VERSION,
+                                  "train_threshold": self.protocol.train_threshold,
                                   "train_tasks": self.protocol.train_tasks})
 
     @property

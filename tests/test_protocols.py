@@ -210,3 +210,15 @@ def test_evaluation_only_settings_reuse_the_trained_model(agent_data, tmp_path, 
     assert second.results_path != first.results_path and len(read_results(second.results_path)) == 2
     with pytest.raises(AgentError, match="retrained"):  # a training setting does retrain
         run("cdcp", "standard", "tiny", config={"width": 16}, root=tmp_path, workers=1, tasks=["EasySparse"])
+
+
+def test_a_new_data_generator_retrains_the_model(monkeypatch):
+    """Presets name their data, but a new generator version gives other data under the same name:
+    trained models and their results must not be reused then."""
+    from mtsafe_bench import runner
+
+    plan = runner.plan_run("cdcp", "standard", "tiny")
+    before = plan.model_hash, plan.config_hash, plan.results_path
+    monkeypatch.setattr(runner, "GENERATOR_VERSION", runner.GENERATOR_VERSION + 1)
+    after = plan.model_hash, plan.config_hash, plan.results_path
+    assert all(a != b for a, b in zip(after, before, strict=True))

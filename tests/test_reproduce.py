@@ -10,6 +10,7 @@ from mtsafe_bench.reproduce import (
     experiment_records,
     finished_jobs,
     plan_jobs,
+    protocol_episodes,
     reproduce,
 )
 from mtsafe_bench.results import read_results
@@ -53,12 +54,30 @@ def test_an_experiment_reads_only_its_current_configuration():
     assert current != fewshot
 
     def record(config_hash, protocol="standard", seed=0, **extra):
-        return {"agent": "cdcp", "config_hash": config_hash, "protocol": protocol, "seed": seed, **extra}
+        return {"agent": "cdcp", "config_hash": config_hash, "protocol": protocol, "seed": seed, "episode": 0,
+                **extra}
 
     records = [record(current), record("superseded"), record(current, train_step=10),
                record(fewshot, protocol="fewshot", train_step=10), record(current, protocol="thresholds"),
                {**record(current), "agent": "cmtdiff"}]
     assert experiment_records(records, "tables", "smoke") == [records[0], records[2]]
+
+
+def test_experiments_with_fewer_episodes_read_only_theirs():
+    """At `cpu`, Table III and the figures take 1 episode per task (EPISODE_CAPS); CDCP's standard
+    results serve Tables I-II (3) and the figures (1), so its job runs the most and each experiment
+    reads only its own episodes."""
+    from mtsafe_bench.runner import plan_run
+
+    cdcp = next(j for j in plan_jobs("cpu") if j.label == "cdcp s0")
+    assert protocol_episodes(cdcp, "cpu") == {"standard": 3, "thresholds": 1}
+    nocost = next(j for j in plan_jobs("cpu") if j.label == "cdcp-nocost s0")
+    assert protocol_episodes(nocost, "cpu") == {"standard": 1}
+    current = plan_run("cdcp", "standard", "cpu", select=True).config_hash
+    records = [{"agent": "cdcp", "config_hash": current, "protocol": "standard", "seed": 0, "episode": e}
+               for e in range(3)]
+    assert len(experiment_records(records, "tables", "cpu")) == 3
+    assert [r["episode"] for r in experiment_records(records, "ablations", "cpu")] == [0]
 
 
 def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
