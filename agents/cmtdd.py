@@ -29,9 +29,13 @@ class CMTDDConfig(PlannerConfig):
 
 
 # paper: DD's published K = 200, guidance w = 1.2, condition dropout 0.25, lr 2e-4; the GPT-2 sizes of
-# the CDCP paper's table; states only (no prompts, no text, no history tokens), task ID token
+# the CDCP paper's table; states only (no prompts, no text, no history tokens), task ID token.
+# The denoiser predicts the states themselves (x_0), not the noise: standardised states are unbounded,
+# so x_0 is not clipped, and recovering it from predicted noise at the first DDIM step divides by
+# sqrt(alpha_bar_K) (0.0005 for the cosine schedule at K = 100): plans of 300-500 std at `cpu`,
+# the car off the road within 12 steps (docs/agents.md, CMTDD).
 PAPER = CMTDDConfig(use_prompt=False, use_text=False, use_task_id=True, history_tokens=False, history=1,
-                    keep_conditions=0.75, guidance_scale=1.2)
+                    keep_conditions=0.75, guidance_scale=1.2, prediction="sample")
 
 
 class InverseDynamics(nn.Module):

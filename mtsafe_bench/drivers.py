@@ -225,8 +225,8 @@ class RuleBasedDriver:
     def _crossing_ghosts(env) -> tuple[list, np.ndarray, np.ndarray]:
         """Where the moving vehicles that cross the ego's heading will be over the next CROSSING_TIMES,
         as standing obstacles: every driver, however aggressive, brakes for a car about to enter its
-        path (a car that turned into the ego's path inside a junction caused every collision of the
-        version-3 MediumDense sweep)."""
+        path (cars inside the junction, entering the ego's path or stopped in it to give way, caused
+        every collision of the version-3 MediumDense sweep)."""
         ego, ghosts = env.vehicle, []
         for v in env.road.vehicles:
             if (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed")

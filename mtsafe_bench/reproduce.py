@@ -55,7 +55,8 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
 # Fewer training seeds for some experiments at a preset: at `cpu` the two figures take 2 seeds (a mean
-# and a spread) so that the whole reproduction fits 8 hours of 2 cores; Tables I-IV keep 3.
+# and a spread), to bring the whole reproduction towards 8 hours of 2 cores (the dry run's estimate,
+# docs/performance.md, is still above it); Tables I-IV keep 3.
 SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2}}
 # Fewer evaluation episodes per task (and threshold) for some experiments at a preset. At `cpu` the
 # evaluations are most of the time (episodes of 400-600 steps at 0.02-0.04 s each, docs/performance.md):
@@ -185,10 +186,10 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
 # benchmarks/cdcp_speed.py, benchmarks/baseline_speed.py and the cpu runs (docs/performance.md); an
 # estimate for --dry-run, never a result.
 STEP_SECONDS: dict[str, dict[str, float]] = {
-    "CDCPAgent": {"cpu": 0.2, "tiny": 0.01, "paper": 1.0},
+    "CDCPAgent": {"cpu": 0.26, "tiny": 0.01, "paper": 1.0},
     "CMTDiffAgent": {"cpu": 0.19, "tiny": 0.01, "paper": 1.0},
     "CMTDDAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 1.0},
-    "MTCPQAgent": {"cpu": 0.09, "tiny": 0.01, "paper": 0.3},
+    "MTCPQAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 0.3},
     "MTCOptiDICEAgent": {"cpu": 0.02, "tiny": 0.005, "paper": 0.1},
     "MTCDTAgent": {"cpu": 0.15, "tiny": 0.01, "paper": 1.0},
 }
@@ -295,6 +296,8 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
     """One leaderboard folder per experiment, from the raw results under `root` only: its protocol's
     records of its agents (and their training curves); then `README.md` with the paper's claims
     beside ours (`mtsafe_bench.claims`) and how the results were made."""
+    import shutil
+
     from mtsafe_bench.leaderboard import build_leaderboard
     from mtsafe_bench.results import read_results
 
@@ -302,6 +305,8 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
     written: list[Path] = []
     for name in experiments or EXPERIMENTS:
         experiment = EXPERIMENTS[name]
+        # the folder is generated whole: what an earlier build wrote from superseded results goes
+        shutil.rmtree(Path(out) / name, ignore_errors=True)
         # curves are shared by the protocols of one model: show them under this experiment's protocol
         chosen = [{**r, "protocol": experiment.protocol} for r in experiment_records(records, name, preset)]
         if any("train_step" not in r for r in chosen):
@@ -342,7 +347,8 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         f"wall time {wall_hours:.1f} h (while any job ran, over every run that resumed it); "
         f"job time {job_hours:.1f} h",
         "- evaluation design: " + "; ".join(
-            f"{name} {experiment_seeds(name, preset)} seeds x {experiment_episodes(name, preset)} episodes per task"
+            f"{name} {_count(experiment_seeds(name, preset), 'seed')} x "
+            f"{_count(experiment_episodes(name, preset), 'episode')} per task"
             + (" and threshold" if len(get_protocol(EXPERIMENTS[name].protocol).thresholds) > 1 else "")
             for name in EXPERIMENTS),
         "",
@@ -392,6 +398,10 @@ def busy_seconds(jobs_log: Sequence[dict[str, Any]]) -> float:
             total += stop - max(start, end)
             end = stop
     return total
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def _now() -> str:

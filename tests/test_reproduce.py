@@ -146,8 +146,12 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert models == {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
     assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6  # each job logged once per run
     (board / "README.md").unlink()
+    (board / "tables" / "table_of_superseded_results.md").write_text("stale")
     assert main([*args, "--tables-only"]) == 0  # the leaderboard again, from the results alone
     assert "jobs finished: 1 of 14" in (board / "README.md").read_text()
+    # an experiment's folder is generated whole: an earlier build's files do not survive it
+    assert (board / "tables" / "table_standard.md").exists()
+    assert not (board / "tables" / "table_of_superseded_results.md").exists()
     assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6
 
 
