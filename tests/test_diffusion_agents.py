@@ -71,6 +71,23 @@ def test_cmtdd_plans_start_exactly_at_the_current_state(data):
     assert not torch.equal(agent.last_plan[:, 1], current)  # the rest is generated
 
 
+@pytest.mark.parametrize("prediction", ["sample", "epsilon"])
+def test_cmtdd_plans_stay_in_the_range_of_the_data(data, prediction):
+    """States are standardised, not clipped: from predicted noise, DDIM's first step divides by
+    sqrt(alpha_bar) at the last timestep and the plans leave the data's range by orders of magnitude
+    (the `cpu` failure, docs/agents.md); CMTDD predicts the states (x_0) instead. The former setting,
+    epsilon, is the witness that the check can fail."""
+    assert all(p["prediction"] == "sample" for p in CMTDDAgent.PRESETS.values())
+    agent = get_agent("cmtdd").create(preset="tiny", config={"steps": 20, "prediction": prediction})
+    agent.fit(data)
+    observations = data.datasets["EasySparse"]["observations"][20:24]
+    agent.reset([data.contexts["EasySparse"].with_(seed=i) for i in range(4)])
+    agent.act(observations)
+    data_range = agent.net["obs_norm"](torch.as_tensor(data.datasets["EasySparse"]["observations"])).abs().max()
+    spread = float(agent.last_plan[:, 1:].abs().max() / data_range)
+    assert (spread < 3.0) if prediction == "sample" else (spread > 10.0)
+
+
 def test_inverse_dynamics_recovers_actions_of_a_linear_system():
     rng = np.random.default_rng(0)
     a_matrix, b_matrix = rng.normal(size=(6, 6)) * 0.3, rng.normal(size=(6, 2))
