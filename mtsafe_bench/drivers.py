@@ -119,7 +119,7 @@ class RuleBasedDriver:
         self.target_lane: int | None = None
         self.lane_change_timer = 0.0
         self._surroundings: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
-        self._ghosts: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
+        self._obstacles: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
@@ -131,7 +131,11 @@ class RuleBasedDriver:
         ego, tracker = env.vehicle, env.tracker
         state = tracker.locate(ego.position, ego.heading)
         self._surroundings = self._project_others(env)
-        self._ghosts = self._crossing_ghosts(env)
+        # what the leader search looks at, joined once per action: the vehicles and the crossing ghosts
+        others, progress, lateral = self._surroundings
+        ghosts, ghost_progress, ghost_lateral = self._crossing_ghosts(env)
+        self._obstacles = (others + ghosts, np.concatenate([progress, ghost_progress]),
+                           np.concatenate([lateral, ghost_lateral]))
         self._choose_lane(env, state)
         steer = self._steering(env, state)
         accel = self._acceleration(env, state)
@@ -253,9 +257,7 @@ class RuleBasedDriver:
 
     def _leader(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle in the ego's path along `lane`, and the closing speed."""
-        (others, progress, lateral), (ghosts, ghost_progress, ghost_lateral) = self._surroundings, self._ghosts
-        others, progress, lateral = others + ghosts, np.concatenate([progress, ghost_progress]), np.concatenate(
-            [lateral, ghost_lateral])
+        others, progress, lateral = self._obstacles
         if not others:
             return float("inf"), 0.0
         tracker, ego = env.tracker, env.vehicle

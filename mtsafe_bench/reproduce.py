@@ -11,6 +11,7 @@ snapshot by the rule of `mtsafe_bench.selection`, the same for every agent.
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -296,8 +297,6 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
     """One leaderboard folder per experiment, from the raw results under `root` only: its protocol's
     records of its agents (and their training curves); then `README.md` with the paper's claims
     beside ours (`mtsafe_bench.claims`) and how the results were made."""
-    import shutil
-
     from mtsafe_bench.leaderboard import build_leaderboard
     from mtsafe_bench.results import read_results
 
@@ -381,7 +380,7 @@ def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str,
     done = set()
     for job in jobs:
         current = {job_plan(job.agent, dict(job.config), protocol, preset).results_path.parts[-2:]
-                   for _, protocol in job.evaluations}
+                   for protocol in protocol_episodes(job, preset)}
         if current <= written.get(job.label, set()):
             done.add(job.label)
     return done
