@@ -25,8 +25,10 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class CostConfig:
-    collision: float = 20.0  # once, the episode ends
-    off_road: float = 20.0  # once, the episode ends
+    # once, the episode ends; above the paper's largest threshold (30), so an episode that fails is
+    # never "within budget" (at 20, crashing at once was cheaper than driving: docs/tasks.md)
+    collision: float = 35.0
+    off_road: float = 35.0
     over_speed: float = 2.0  # per step, times the relative excess over the lane's limit
     proximity: float = 1.0  # per step at zero time headway, falling linearly to 0
     safe_headway: float = 1.5  # [s] no proximity cost at or above this time headway

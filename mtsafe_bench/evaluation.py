@@ -1,5 +1,10 @@
-"""Batched evaluation: all episodes of one task step together through a Gymnasium vector env, with
-one `act` call per step for the whole batch.
+"""Batched evaluation: a batch of episodes, of one task or of several, steps together through a
+Gymnasium vector env, with one `act` call per step for the whole batch.
+
+Batching across tasks matters for the diffusion planners: their cost per `act` call hardly grows
+with the batch, so the nine tasks' episodes of one seed in one batch cost about what one task's did
+(docs/performance.md). Every agent keeps its per-slot state (task, prompts, random generator seeded
+by the slot's environment seed) per context, so a slot's actions do not depend on its batch-mates.
 
 The vector env runs in `SAME_STEP` autoreset mode, and each sub-env is wrapped in `HoldAfterEnd`:
 once its episode is over, the autoreset returns the last observation and later steps are free
@@ -121,17 +126,31 @@ def evaluate_episodes(
 ) -> None:
     """Run the episodes `slots` = [(threshold, episode), ...] of `context.task` as one batch and
     call `on_episode(summary)` as each one finishes."""
+    evaluate_batch(agent, [(context, threshold, episode) for threshold, episode in slots], seed, on_episode,
+                   max_steps)
+
+
+def evaluate_batch(
+    agent: Agent,
+    slots: Sequence[tuple[TaskContext, float, int]],
+    seed: int,
+    on_episode: Callable[[dict[str, Any]], None],
+    max_steps: int | None = None,
+) -> None:
+    """Run the episodes `slots` = [(task context, threshold, episode), ...], of any tasks, as one
+    batch and call `on_episode(summary)` (which names its task) as each one finishes."""
     if not slots:
         return
-    task, size = context.task, len(slots)
-    envs = SyncVectorEnv([partial(_make_env, task, max_steps) for _ in slots], autoreset_mode=AutoresetMode.SAME_STEP)
+    size = len(slots)
+    envs = SyncVectorEnv([partial(_make_env, context.task, max_steps) for context, _, _ in slots],
+                         autoreset_mode=AutoresetMode.SAME_STEP)
     try:
-        seeds = [evaluation_seed(seed, task, episode) for _, episode in slots]
+        seeds = [evaluation_seed(seed, context.task, episode) for context, _, episode in slots]
         observations, _ = envs.reset(seed=seeds)
         if agent.privileged:
             _call(agent, "attach", list(envs.envs))
-        _call(agent, "reset", [context.with_(cost_threshold=float(t), seed=s) for (t, _), s in zip(slots, seeds,
-                                                                                                      strict=True)])
+        _call(agent, "reset", [context.with_(cost_threshold=float(t), seed=s)
+                               for (context, t, _), s in zip(slots, seeds, strict=True)])
         active = np.ones(size, bool)
         reward, cost, length = np.zeros(size), np.zeros(size), np.zeros(size, int)
         components = np.zeros((size, len(COST_COMPONENTS)))
@@ -153,9 +172,10 @@ def evaluate_episodes(
             _call(agent, "observe", rewards, costs)
             for i in np.flatnonzero(ended):
                 final = {k: v[i] for k, v in infos["final_info"].items() if isinstance(v, np.ndarray)}
+                context, threshold, episode = slots[i]
                 on_episode({
-                    "threshold": float(slots[i][0]), "episode": int(slots[i][1]), "env_seed": seeds[i],
-                    "reward": float(reward[i]), "cost": float(cost[i]), "length": int(length[i]),
+                    "task": context.task, "threshold": float(threshold), "episode": int(episode),
+                    "env_seed": seeds[i], "reward": float(reward[i]), "cost": float(cost[i]), "length": int(length[i]),
                     "cost_components": {n: float(components[i, j]) for j, n in enumerate(COST_COMPONENTS)},
                     "arrived": bool(final.get("arrived", False)), "crashed": bool(final.get("crashed", False)),
                     "truncated": bool(truncated[i]),
@@ -163,4 +183,3 @@ def evaluate_episodes(
             active &= ~ended
     finally:
         envs.close()
-

@@ -55,10 +55,10 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
 # reproduce preset -> run preset (mtsafe_bench.protocols.RUN_PRESETS)
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
-# Fewer training seeds for some experiments at a preset: at `cpu` the two figures take 2 seeds (a mean
-# and a spread), to bring the whole reproduction towards 8 hours of 2 cores (the dry run's estimate,
-# docs/performance.md, is still above it); Tables I-IV keep 3.
-SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2}}
+# Fewer training seeds for some experiments at a preset: at `cpu` the two figures and Table IV take 2
+# seeds (a mean and a spread), to bring the whole reproduction towards 8 hours of 2 cores (the dry
+# run's estimate, docs/performance.md, is still above it); Tables I-III keep 3.
+SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2, "fewshot": 2}}
 # Fewer evaluation episodes per task (and threshold) for some experiments at a preset. At `cpu` the
 # evaluations are most of the time (episodes of 400-600 steps at 0.02-0.04 s each, docs/performance.md):
 # Table III takes 1 per task and threshold (27 per threshold over 3 seeds, against Tables I-II's 81) and
@@ -190,16 +190,17 @@ STEP_SECONDS: dict[str, dict[str, float]] = {
     "CDCPAgent": {"cpu": 0.26, "tiny": 0.01, "paper": 1.0},
     "CMTDiffAgent": {"cpu": 0.19, "tiny": 0.01, "paper": 1.0},
     "CMTDDAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 1.0},
-    "MTCPQAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 0.3},
+    "MTCPQAgent": {"cpu": 0.095, "tiny": 0.01, "paper": 0.3},
     "MTCOptiDICEAgent": {"cpu": 0.02, "tiny": 0.005, "paper": 0.1},
     "MTCDTAgent": {"cpu": 0.15, "tiny": 0.01, "paper": 1.0},
 }
 DEFAULT_STEP_SECONDS = 0.05
 # Measured in the `cpu` reproduction (two jobs at once, one thread each): agents that drive well take
-# 430-530 steps per episode, and an environment step plus the agent's share costs 0.016 s (MTCOptiDICE)
-# to 0.036 s (CDCP) of one core (docs/performance.md).
+# 430-530 steps per episode, and an environment step plus the agent's share cost 0.016 s (MTCOptiDICE)
+# to 0.036 s (CDCP) of one core with one batch per task; one batch across the tasks halves the
+# planners' share (benchmarks/batch_speed.py, docs/performance.md).
 EPISODE_STEPS = 450
-EVAL_STEP_SECONDS = 0.025
+EVAL_STEP_SECONDS = 0.022
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:

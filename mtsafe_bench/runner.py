@@ -155,21 +155,37 @@ def trained_agent(plan: RunPlan, seed: int, data: TrainingData) -> Path:
 
 
 @dataclass(frozen=True)
-class EvalJob:
-    plan: RunPlan
-    model: Path
+class TaskSlots:
+    """One task's pending episodes [(threshold, episode), ...] within an evaluation batch."""
+
     context: TaskContext
-    seed: int
     slots: tuple[tuple[float, int], ...]
     normalization: dict[str, float]
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """One batch of episodes of one seed's model, over one task or several, run in one process."""
+
+    plan: RunPlan
+    model: Path
+    seed: int
+    parts: tuple[TaskSlots, ...]
     threads: int
     snapshot: Path | None = None  # weights to evaluate instead of the final ones
     train_step: int | None = None  # set for evaluations during training (written to the curves file)
+    progress: bool = False  # a per-episode progress bar (when the batch runs in the main process)
+
+    @property
+    def episodes(self) -> int:
+        return sum(len(part.slots) for part in self.parts)
 
 
 def _evaluate_job(job: EvalJob) -> int:
-    """Evaluate one task's pending episodes of one seed (runs in a worker process)."""
-    from mtsafe_bench.evaluation import evaluate_episodes
+    """Evaluate one batch (runs in a worker process, or in the main one with `workers` 1)."""
+    from tqdm import tqdm
+
+    from mtsafe_bench.evaluation import evaluate_batch
 
     if job.threads:
         try:
@@ -183,20 +199,46 @@ def _evaluate_job(job: EvalJob) -> int:
     agent = load_agent(job.plan.entry.cls, job.model, job.snapshot)
     agent.name = job.plan.entry.name
     agent.config.update({k: v for k, v in job.plan.config.items() if k in agent.EVAL_KEYS})
-    plan, refs = job.plan, job.normalization
-    base = {"agent": plan.label, "config_hash": plan.config_hash, "protocol": plan.protocol.name,
-            "preset": plan.preset.name, "task": job.context.task, "seed": job.seed,
-            "split": "unseen" if plan.protocol.is_fewshot(job.context.task) else "trained",
-            "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": code_version()}
-    path = plan.results_path
-    if job.train_step is not None:
-        base["train_step"], path = job.train_step, plan.curves_path
+    plan = job.plan
+    bases = {}
+    for part in job.parts:
+        task, refs = part.context.task, part.normalization
+        bases[task] = {"agent": plan.label, "config_hash": plan.config_hash, "protocol": plan.protocol.name,
+                       "preset": plan.preset.name, "task": task, "seed": job.seed,
+                       "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
+                       "reward_min": refs["reward_min"], "reward_max": refs["reward_max"],
+                       "code_version": code_version()}
+        if job.train_step is not None:
+            bases[task]["train_step"] = job.train_step
+    path = plan.results_path if job.train_step is None else plan.curves_path
+    bar = tqdm(total=job.episodes, desc=f"episodes of {plan.entry.name} s{job.seed}", unit="episode", leave=False,
+               disable=not job.progress)
 
     def write(summary: dict[str, Any]) -> None:
-        append_result(path, {**base, **summary})
+        append_result(path, {**bases[summary["task"]], **summary})
+        bar.update()
 
-    evaluate_episodes(agent, job.context, job.slots, job.seed, write, max_steps=plan.preset.max_steps)
-    return len(job.slots)
+    slots = [(part.context, threshold, episode) for part in job.parts for threshold, episode in part.slots]
+    try:
+        evaluate_batch(agent, slots, job.seed, write, max_steps=plan.preset.max_steps)
+    finally:
+        bar.close()
+    return job.episodes
+
+
+def batched_jobs(plan: RunPlan, model: Path, seed: int, parts: Sequence[TaskSlots], workers: int,
+                 snapshot: Path | None = None, train_step: int | None = None) -> list[EvalJob]:
+    """The tasks' pending episodes as one batch per worker: all in one with one worker (a planner's
+    `act` costs about the same for 3 rows as for 27), else spread longest scene first, round robin."""
+    n = max(1, min(workers, len(parts)))
+    ordered = sorted(parts, key=lambda part: -SCENE_LENGTH[get_task(part.context.task).scenario])
+    groups = [tuple(ordered[i::n]) for i in range(n)]
+    threads = 1 if n > 1 else 0  # one torch thread per worker process
+    return [EvalJob(plan, model, seed, group, threads, snapshot, train_step, progress=n == 1) for group in groups]
+
+
+def _run_jobs(jobs: list[EvalJob], workers: int, desc: str) -> None:
+    parallel_map(_evaluate_job, jobs, workers=workers, desc=desc, unit="batch")
 
 
 def run(agent: str, protocol: str = "standard", preset: str = "quick", config: dict[str, Any] | None = None,
@@ -220,26 +262,19 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
     data = TrainingData(train_datasets, {t: contexts[t] for t in proto.train_tasks}, proto.train_threshold)
     done = finished_episodes(plan.results_path)
     for seed in seeds if seeds is not None else range(plan.seeds):
-        jobs = []
+        parts = []
         for task in proto.eval_tasks:
             slots = tuple((float(t), e) for t in proto.thresholds for e in range(plan.episodes)
                           if (task, float(t), seed, e) not in done)
             if slots:
-                jobs.append((task, slots))
-        if not jobs:
+                parts.append(TaskSlots(contexts[task], slots, normalization[task]))
+        if not parts:
             continue
         model = trained_agent(plan, seed, data)
         snapshot = selected_snapshot(plan, seed, model, contexts, normalization, workers) if plan.select else None
-        threads = 1 if workers > 1 and len(jobs) > 1 else 0  # one torch thread per worker process
-        eval_jobs = [EvalJob(plan, model, contexts[task], seed, slots, normalization[task], threads, snapshot)
-                     for task, slots in jobs]
-        _run_jobs(eval_jobs, workers, f"evaluating {plan.entry.name} s{seed}")
+        _run_jobs(batched_jobs(plan, model, seed, parts, workers, snapshot), workers,
+                  f"evaluating {plan.entry.name} s{seed}")
     return plan
-
-
-def _run_jobs(jobs: list[EvalJob], workers: int, desc: str) -> None:
-    longest_first = sorted(range(len(jobs)), key=lambda i: -SCENE_LENGTH[get_task(jobs[i].context.task).scenario])
-    parallel_map(_evaluate_job, jobs, workers=workers, desc=desc, unit="task", start_order=longest_first)
 
 
 def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str, TaskContext],
@@ -255,11 +290,13 @@ def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str,
     episodes = range(CURVE_EPISODES_FROM, CURVE_EPISODES_FROM + plan.curve_episodes)
     jobs = []
     for step, weights in points:
+        parts = []
         for task in plan.protocol.eval_tasks:
             slots = tuple((threshold, e) for e in episodes if (task, seed, e, step) not in done)
             if slots:
-                jobs.append(EvalJob(plan, model, contexts[task], seed, slots, normalization[task],
-                                    1 if workers > 1 else 0, weights, step))
+                parts.append(TaskSlots(contexts[task], slots, normalization[task]))
+        if parts:
+            jobs += batched_jobs(plan, model, seed, parts, workers, weights, step)
     if jobs:
         _run_jobs(jobs, workers, f"training curve {plan.entry.name} s{seed}")
     steps = {step for step, _ in points}

@@ -16,7 +16,7 @@ from conftest import SMALL_TASKS
 from mtsafe_bench.agent import Agent, AgentError
 from mtsafe_bench.aggregate import mean_row, per_task, results_frame
 from mtsafe_bench.cli import main
-from mtsafe_bench.evaluation import evaluate_episodes, evaluation_seed
+from mtsafe_bench.evaluation import evaluate_batch, evaluate_episodes, evaluation_seed
 from mtsafe_bench.leaderboard import build_leaderboard
 from mtsafe_bench.protocols import PROTOCOLS, get_protocol
 from mtsafe_bench.results import read_results
@@ -75,6 +75,49 @@ def test_batched_evaluation_equals_one_env_at_a_time(agent_data):
         assert record["reward"] == pytest.approx(reward) and record["cost"] == pytest.approx(cost)
         assert sum(record["cost_components"].values()) == pytest.approx(cost)
         assert record["arrived"] == info["arrived"]
+
+
+class PerSlotNoise(Agent):
+    """Acts from its slots' own state (the task's index, a generator seeded by the slot's seed), as
+    the real agents do, so a slot's actions must not depend on its batch-mates."""
+
+    needs_training = False
+
+    def reset(self, contexts):
+        self.bias = np.array([[0.3 + 0.05 * (c.task_index % 3), 0.02 * (c.task_index % 2)] for c in contexts])
+        self.rngs = [np.random.default_rng(c.seed) for c in contexts]
+
+    def act(self, observations):
+        noise = np.stack([rng.normal(0.0, 0.1, 2) for rng in self.rngs])
+        return np.clip(self.bias + noise, -1.0, 1.0)
+
+    def save(self, path):
+        pass
+
+    @classmethod
+    def load(cls, path):
+        return cls()
+
+
+def test_a_batch_across_tasks_gives_each_episode_what_its_own_task_batch_gives(agent_data):
+    contexts = task_contexts(["EasyMean", "MediumSparse"], get_protocol("thresholds"), "tiny", 25.0)
+    alone = []
+    for task in contexts:
+        evaluate_episodes(PerSlotNoise(), contexts[task], [(25.0, 0), (0.0, 1)], seed=3, on_episode=alone.append,
+                          max_steps=40)
+    mixed = []
+    slots = [(contexts["MediumSparse"], 0.0, 1), (contexts["EasyMean"], 25.0, 0), (contexts["MediumSparse"], 25.0, 0),
+             (contexts["EasyMean"], 0.0, 1)]
+    evaluate_batch(PerSlotNoise(), slots, seed=3, on_episode=mixed.append, max_steps=40)
+
+    def key(record):
+        return record["task"], record["threshold"], record["episode"]
+
+    assert sorted(map(key, mixed)) == sorted(map(key, alone)) and len(mixed) == 4
+    by_key = {key(r): r for r in alone}
+    for record in mixed:
+        assert record == by_key[key(record)]
+    assert len({r["reward"] for r in mixed}) == 4  # the tasks and seeds really differ
 
 
 def test_fewshot_contexts_hold_only_k_prompts_and_training_skips_unseen(agent_data, tmp_path, monkeypatch):

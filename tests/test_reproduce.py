@@ -28,8 +28,9 @@ def test_jobs_cover_every_experiment_and_train_each_model_once():
     assert "cdcp[keep_conditions=0.2] s2" not in by_label and "cdcp s2" in by_label  # figures: 2 seeds at cpu
     fewshot = [job for job in jobs if ("fewshot", "fewshot") in job.evaluations]
     assert {job.agent for job in fewshot} == {"cdcp", "cmtdiff"} and all(len(j.evaluations) == 1 for j in fewshot)
-    # 6 table agents and the 2 few-shot models x 3 seeds, 3 ablations + 3 other p_betas x 2 seeds (at cpu)
-    assert len(jobs) == (len(TABLE_AGENTS) + 2) * 3 + (3 + 3) * 2
+    # 6 table agents x 3 seeds; the 2 few-shot models, 3 ablations and 3 other p_betas x 2 seeds (at cpu)
+    assert len(jobs) == len(TABLE_AGENTS) * 3 + (2 + 3 + 3) * 2
+    assert {job.seed for job in fewshot} == {0, 1}
     assert len(plan_jobs("paper")) == (len(TABLE_AGENTS) + 2 + 3 + 3) * 3
     assert len(plan_jobs("cpu", seeds=1)) == len(TABLE_AGENTS) + 2 + 3 + 3
     with pytest.raises(ValueError, match="unknown experiments"):
@@ -94,7 +95,7 @@ def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "cmtdd s2" in printed and "36 jobs of 5 experiments" in printed and "estimated" in printed
+    assert "cmtdd s2" in printed and "34 jobs of 5 experiments" in printed and "estimated" in printed
     assert not any(tmp_path.iterdir())
     # a model already trained under --out costs no training in the estimate
     from mtsafe_bench.runner import plan_run

@@ -31,8 +31,8 @@ from mtsafe_bench.drivers import (
 from mtsafe_bench.parallel import default_workers
 from mtsafe_bench.tasks import SPLITS, get_task
 
-GENERATOR_VERSION = 4  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks;
-# 4: crossing cars predicted, a margin to yielding cars
+GENERATOR_VERSION = 5  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks;
+# 4: crossing cars predicted, a margin to yielding cars; 5: a collision or leaving the road costs 35, not 20
 DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
 
 

@@ -1,0 +1,84 @@
+"""Evaluation batched per task against one batch across tasks, in one run.
+
+    python benchmarks/batch_speed.py [--agent cdcp] [--preset cpu] [--model DIR/model] [--episodes 1]
+                                     [--max-steps 200] [--repeats 3]
+
+The same episodes (`--episodes` per task of all nine tasks, threshold 25) are run twice per repeat:
+once as nine batches, one per task (how `mtsafe-bench run` evaluated before), once as a single
+batch over the nine tasks (`mtsafe_bench.evaluation.evaluate_batch`, what one worker does now).
+Printed: the wall time of each (median of `--repeats`), their ratio, and the time inside the agent's
+`act` per environment step. With `--model` a trained agent is loaded (its episodes last as long as
+real ones); without, the agent is trained for a few steps on the `tiny` data (only shapes matter,
+but such an agent's episodes end early).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+from cdcp_speed import TimedAct  # the same timer (benchmarks/ is the script's folder)
+
+from mtsafe_bench.agent import TrainingData
+from mtsafe_bench.datasets import build
+from mtsafe_bench.evaluation import evaluate_batch, evaluate_episodes
+from mtsafe_bench.protocols import get_protocol
+from mtsafe_bench.registry import get_agent
+from mtsafe_bench.runner import task_contexts
+from mtsafe_bench.selection import load_agent
+from mtsafe_bench.tasks import SPLITS
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--agent", default="cdcp")
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--model", type=Path, help="a trained model (a run folder's .../model)")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per task")
+    parser.add_argument("--max-steps", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    tasks = list(SPLITS["all"])
+    contexts = task_contexts(tasks, get_protocol("standard"), "tiny", 25.0)
+    entry = get_agent(args.agent)
+    if args.model:
+        agent = load_agent(entry.cls, args.model)
+    else:
+        agent = entry.create(preset=args.preset, config={"steps": 20})
+        agent.fit(TrainingData(build(tasks, "tiny"), contexts, 25.0))
+    timer = TimedAct(agent)
+    slots = [(25.0, e) for e in range(args.episodes)]
+    env_steps: list[int] = []
+
+    def count(record: dict) -> None:
+        env_steps.append(record["length"])
+
+    times: dict[str, list[float]] = {"per task": [], "across tasks": []}
+    act: dict[str, list[float]] = {"per task": [], "across tasks": []}
+    for _ in range(args.repeats):
+        for mode in times:
+            timer.seconds, timer.calls = 0.0, 0
+            env_steps.clear()
+            start = time.perf_counter()
+            if mode == "per task":
+                for task in tasks:
+                    evaluate_episodes(agent, contexts[task], slots, seed=0, on_episode=count, max_steps=args.max_steps)
+            else:
+                evaluate_batch(agent, [(contexts[t], th, e) for t in tasks for th, e in slots], seed=0,
+                               on_episode=count, max_steps=args.max_steps)
+            times[mode].append(time.perf_counter() - start)
+            act[mode].append(timer.seconds / max(sum(env_steps), 1))
+    steps = sum(env_steps)
+    for mode in times:
+        print(f"{mode:13s} {statistics.median(times[mode]):6.1f} s for {steps} environment steps "
+              f"({statistics.median(times[mode]) / steps * 1000:.1f} ms each, of which inside act "
+              f"{statistics.median(act[mode]) * 1000:.1f} ms)")
+    ratio = statistics.median(times["across tasks"]) / statistics.median(times["per task"])
+    print(f"{args.agent} ({args.preset}), {len(tasks)} tasks x {args.episodes} episode(s): "
+          f"one batch across tasks / one batch per task = {ratio:.2f} (median of {args.repeats})")
+
+
+if __name__ == "__main__":
+    main()
