@@ -41,6 +41,8 @@ class BCPolicy(nn.Module):
 class BCSafeAgent(TorchAgent):
     """Multi-task behaviour cloning on the trajectories under the cost threshold (OSRL BC-Safe)."""
 
+    SLOT_STATE = ("_task_ids",)
+
     PRESETS = {
         "tiny": {**_BASE, "hidden": 32, "layers": 2, "batch_size": 36, "steps": 40, "checkpoint_every": 20},
         "quick": dict(_BASE),

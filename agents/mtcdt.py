@@ -134,6 +134,7 @@ class MTCDTAgent(TorchAgent):
 
     PRESETS = {"tiny": TINY, "quick": QUICK, "cpu": CPU, "paper": PAPER}
     EVAL_KEYS = frozenset({"target_return_factor", "device"})
+    SLOT_STATE = ("_task_ids", "return_to_go", "cost_to_go", "window")
 
     def build(self, spec: dict[str, Any]) -> None:
         self.net = CDTModel(spec["obs_dim"], spec["act_dim"], len(spec["tasks"]), spec["horizon"], self.config)

@@ -3,13 +3,15 @@
     python benchmarks/batch_speed.py [--agent cdcp] [--preset cpu] [--model DIR/model] [--episodes 1]
                                      [--max-steps 200] [--repeats 3]
 
-The same episodes (`--episodes` per task of all nine tasks, threshold 25) are run twice per repeat:
-once as nine batches, one per task (how `mtsafe-bench run` evaluated before), once as a single
-batch over the nine tasks (`mtsafe_bench.evaluation.evaluate_batch`, what one worker does now).
-Printed: the wall time of each (median of `--repeats`), their ratio, and the time inside the agent's
-`act` per environment step. With `--model` a trained agent is loaded (its episodes last as long as
-real ones); without, the agent is trained for a few steps on the `tiny` data (only shapes matter,
-but such an agent's episodes end early).
+The same episodes (`--episodes` per task of all nine tasks, threshold 25) are run three ways per
+repeat: as nine batches, one per task, the agent acting for every slot until its batch ends (how
+`mtsafe-bench run` evaluated before); as one batch over the nine tasks, every slot
+(`mtsafe_bench.evaluation.evaluate_batch` with the agent's `SLOT_STATE` off); and as one batch whose
+finished slots are dropped (what one worker does now). Printed: the wall time of each (median of
+`--repeats`), the time inside `act` per environment step, and the ratios to the first. With
+`--model` a trained agent is loaded (its episodes last as long as real ones); without, the agent is
+trained for a few steps on the `tiny` data (only shapes matter, but such an agent's episodes end
+early).
 """
 
 from __future__ import annotations
@@ -55,14 +57,17 @@ def main() -> None:
     def count(record: dict) -> None:
         env_steps.append(record["length"])
 
-    times: dict[str, list[float]] = {"per task": [], "across tasks": []}
-    act: dict[str, list[float]] = {"per task": [], "across tasks": []}
+    slot_state = type(agent).SLOT_STATE
+    modes = ("per task, every slot", "across tasks, every slot", "across tasks, finished dropped")
+    times: dict[str, list[float]] = {mode: [] for mode in modes}
+    act: dict[str, list[float]] = {mode: [] for mode in modes}
     for _ in range(args.repeats):
-        for mode in times:
+        for mode in modes:
+            agent.SLOT_STATE = slot_state if mode.endswith("dropped") else None
             timer.seconds, timer.calls = 0.0, 0
             env_steps.clear()
             start = time.perf_counter()
-            if mode == "per task":
+            if mode.startswith("per task"):
                 for task in tasks:
                     evaluate_episodes(agent, contexts[task], slots, seed=0, on_episode=count, max_steps=args.max_steps)
             else:
@@ -71,13 +76,12 @@ def main() -> None:
             times[mode].append(time.perf_counter() - start)
             act[mode].append(timer.seconds / max(sum(env_steps), 1))
     steps = sum(env_steps)
-    for mode in times:
-        print(f"{mode:13s} {statistics.median(times[mode]):6.1f} s for {steps} environment steps "
-              f"({statistics.median(times[mode]) / steps * 1000:.1f} ms each, of which inside act "
-              f"{statistics.median(act[mode]) * 1000:.1f} ms)")
-    ratio = statistics.median(times["across tasks"]) / statistics.median(times["per task"])
-    print(f"{args.agent} ({args.preset}), {len(tasks)} tasks x {args.episodes} episode(s): "
-          f"one batch across tasks / one batch per task = {ratio:.2f} (median of {args.repeats})")
+    base = statistics.median(times[modes[0]])
+    for mode in modes:
+        wall = statistics.median(times[mode])
+        print(f"{mode:32s} {wall:6.1f} s for {steps} environment steps ({wall / steps * 1000:.1f} ms each, of "
+              f"which inside act {statistics.median(act[mode]) * 1000:.1f} ms); / per task = {wall / base:.2f}")
+    print(f"{args.agent} ({args.preset}), {len(tasks)} tasks x {args.episodes} episode(s), medians of {args.repeats}")
 
 
 if __name__ == "__main__":

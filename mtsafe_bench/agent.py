@@ -77,6 +77,10 @@ class Agent(abc.ABC):
     needs_training: ClassVar[bool] = True
     privileged: ClassVar[bool] = False  # True: reads the simulator through `attach` (scripted drivers)
     EVAL_KEYS: ClassVar[frozenset[str]] = frozenset()  # config keys used only when acting (no retraining)
+    # The attributes that hold one entry per slot (lists, arrays, tensors, dicts of them), set by
+    # `reset`: naming them lets the evaluation drop a slot once its episode is over (`keep_slots`),
+    # so that `act` is not paid for finished episodes. None: the agent always gets every slot.
+    SLOT_STATE: ClassVar[tuple[str, ...] | None] = None
 
     def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
         self.preset, self.seed = preset, seed
@@ -109,6 +113,14 @@ class Agent(abc.ABC):
     def observe(self, rewards: np.ndarray, costs: np.ndarray) -> None:  # noqa: B027 - optional hook
         """Reward and cost that each slot received for the last actions."""
 
+    def keep_slots(self, rows: np.ndarray) -> None:
+        """Go on with the slots `rows` (indices into the current ones) only: later `act` and
+        `observe` calls get those rows, in that order. Slices every attribute of `SLOT_STATE`."""
+        if self.SLOT_STATE is None:
+            raise AgentError(f"agent {self.name!r} keeps every slot (it names no SLOT_STATE)")
+        for attribute in self.SLOT_STATE:
+            setattr(self, attribute, take_rows(getattr(self, attribute), rows))
+
     def attach(self, envs: Sequence[Any]) -> None:  # noqa: B027 - optional hook
         """Privileged agents only: the B environments, slot by slot, before `reset`."""
 
@@ -120,3 +132,21 @@ class Agent(abc.ABC):
     @abc.abstractmethod
     def load(cls, path: Path) -> Agent:
         """The agent written by `save`."""
+
+
+def take_rows(value: Any, rows: np.ndarray) -> Any:
+    """`value`'s entries `rows`: of a list or tuple, a numpy array, a torch tensor (first axis), or
+    each value of a dict; None stays None."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        return {key: take_rows(item, rows) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(value[int(i)] for i in rows)
+    if isinstance(value, np.ndarray):
+        return value[rows]
+    if type(value).__module__.startswith("torch"):
+        import torch
+
+        return value[torch.as_tensor(rows, dtype=torch.long, device=value.device)]
+    raise TypeError(f"cannot take slot rows of a {type(value).__name__}")

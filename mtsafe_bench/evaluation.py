@@ -1,14 +1,12 @@
 """Batched evaluation: a batch of episodes, of one task or of several, steps together through a
 Gymnasium vector env, with one `act` call per step for the whole batch.
 
-Batching across tasks matters for the diffusion planners: their cost per `act` call hardly grows
-with the batch, so the nine tasks' episodes of one seed in one batch cost about what one task's did
-(docs/performance.md). Every agent keeps its per-slot state (task, prompts, random generator seeded
-by the slot's environment seed) per context, so a slot's actions do not depend on its batch-mates.
-
-The vector env runs in `SAME_STEP` autoreset mode, and each sub-env is wrapped in `HoldAfterEnd`:
-once its episode is over, the autoreset returns the last observation and later steps are free
-no-ops, so a batch whose episodes end at different times costs no extra simulation.
+Batching across tasks saves the diffusion planners most of the fixed cost of an `act` call (one
+call per step for the nine tasks instead of nine; docs/performance.md). Every agent keeps its
+per-slot state (task, prompts, random generator seeded by the slot's environment seed) per context,
+so a slot's actions do not depend on its batch-mates. An agent that names its per-slot attributes
+(`Agent.SLOT_STATE`) stops being asked for a slot once its episode is over: a batch runs as long as
+its longest episode, and the cost of `act` grows with its rows.
 """
 
 from __future__ import annotations
@@ -152,11 +150,14 @@ def evaluate_batch(
         _call(agent, "reset", [context.with_(cost_threshold=float(t), seed=s)
                                for (context, t, _), s in zip(slots, seeds, strict=True)])
         active = np.ones(size, bool)
+        held = np.arange(size)  # the slots the agent acts for: all, or only the running ones (SLOT_STATE)
+        drops = agent.SLOT_STATE is not None and not agent.privileged
         reward, cost, length = np.zeros(size), np.zeros(size), np.zeros(size, int)
         components = np.zeros((size, len(COST_COMPONENTS)))
         warned = [False]
         while active.any():
-            actions = checked_actions(agent, np.asarray(observations, dtype=np.float32), warned)
+            actions = np.zeros((size, 2))  # a finished slot's action is ignored (HoldAfterEnd)
+            actions[held] = checked_actions(agent, np.asarray(observations, dtype=np.float32)[held], warned)
             observations, rewards, terminated, truncated, infos = envs.step(actions)
             ended = (terminated | truncated) & active
             final_info = infos.get("final_info", {})
@@ -169,7 +170,7 @@ def evaluate_batch(
             for j, name in enumerate(COST_COMPONENTS):
                 step = _per_slot(infos.get("cost_components"), final_info.get("cost_components"), name, ended)
                 components[:, j] += np.where(active, step, 0.0)
-            _call(agent, "observe", rewards, costs)
+            _call(agent, "observe", rewards[held], costs[held])
             for i in np.flatnonzero(ended):
                 final = {k: v[i] for k, v in infos["final_info"].items() if isinstance(v, np.ndarray)}
                 context, threshold, episode = slots[i]
@@ -181,5 +182,8 @@ def evaluate_batch(
                     "truncated": bool(truncated[i]),
                 })
             active &= ~ended
+            if drops and ended.any() and active.any():
+                _call(agent, "keep_slots", np.flatnonzero(active[held]))
+                held = held[active[held]]
     finally:
         envs.close()

@@ -184,23 +184,24 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
 
 
 # Seconds per training step with one torch thread while a second job runs on the other core, from
-# benchmarks/cdcp_speed.py, benchmarks/baseline_speed.py and the cpu runs (docs/performance.md); an
-# estimate for --dry-run, never a result.
+# the version-5 `cpu` run (docs/performance.md; CMTDiff scaled from CDCP by their benchmark ratio);
+# an estimate for --dry-run, never a result.
 STEP_SECONDS: dict[str, dict[str, float]] = {
-    "CDCPAgent": {"cpu": 0.26, "tiny": 0.01, "paper": 1.0},
-    "CMTDiffAgent": {"cpu": 0.19, "tiny": 0.01, "paper": 1.0},
-    "CMTDDAgent": {"cpu": 0.13, "tiny": 0.01, "paper": 1.0},
-    "MTCPQAgent": {"cpu": 0.095, "tiny": 0.01, "paper": 0.3},
+    "CDCPAgent": {"cpu": 0.15, "tiny": 0.01, "paper": 1.0},
+    "CMTDiffAgent": {"cpu": 0.11, "tiny": 0.01, "paper": 1.0},
+    "CMTDDAgent": {"cpu": 0.09, "tiny": 0.01, "paper": 1.0},
+    "MTCPQAgent": {"cpu": 0.085, "tiny": 0.01, "paper": 0.3},
     "MTCOptiDICEAgent": {"cpu": 0.02, "tiny": 0.005, "paper": 0.1},
-    "MTCDTAgent": {"cpu": 0.15, "tiny": 0.01, "paper": 1.0},
+    "MTCDTAgent": {"cpu": 0.12, "tiny": 0.01, "paper": 1.0},
 }
 DEFAULT_STEP_SECONDS = 0.05
-# Measured in the `cpu` reproduction (two jobs at once, one thread each): agents that drive well take
-# 430-530 steps per episode, and an environment step plus the agent's share cost 0.016 s (MTCOptiDICE)
-# to 0.036 s (CDCP) of one core with one batch per task; one batch across the tasks halves the
-# planners' share (benchmarks/batch_speed.py, docs/performance.md).
-EPISODE_STEPS = 450
-EVAL_STEP_SECONDS = 0.022
+# Measured in the version-5 `cpu` run (two jobs at once, one thread each): the final models' episodes
+# average 450-690 steps (many run to the 1000-step limit), and an environment step costs about
+# 0.025 s of one core with a cheap agent (MTCOptiDICE: 40 000 steps of evaluation in 23 min), 0.042-
+# 0.054 s with CDCP acting for every slot of a batch until its longest episode ends; finished slots
+# are now dropped (`Agent.SLOT_STATE`), which takes the planners' share down to about half.
+EPISODE_STEPS = 500
+EVAL_STEP_SECONDS = 0.03
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:

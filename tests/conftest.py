@@ -44,3 +44,30 @@ def fixed_batch_loss(agent, reference):
     with torch.no_grad():
         loss = diffusion_loss(agent.denoiser, agent.schedule, x0, batch, mask, torch.Generator().manual_seed(0))
     return loss.mean().item()
+
+
+def assert_dropping_slots_keeps_actions(agent, contexts, keep=(0, 2, 5), steps=3):
+    """After `keep_slots`, the kept slots get the actions they get when every slot goes on: an agent's
+    `SLOT_STATE` names all of its per-slot state (finished episodes are dropped in evaluation)."""
+    import numpy as np
+
+    rng = np.random.default_rng(2)
+    rows, dim = len(contexts), agent.spec["obs_dim"]
+    observations = rng.normal(size=(2 * steps, rows, dim)).astype(np.float32)
+    rewards, costs = rng.uniform(0, 2, (2 * steps, rows)), rng.uniform(0, 1, (2 * steps, rows))
+    agent.reset(contexts)
+    full = []
+    for t in range(2 * steps):
+        full.append(agent.act(observations[t]))
+        agent.observe(rewards[t], costs[t])
+    agent.reset(contexts)
+    for t in range(steps):
+        agent.act(observations[t])
+        agent.observe(rewards[t], costs[t])
+    kept = np.array(keep)
+    agent.keep_slots(kept)
+    for t in range(steps, 2 * steps):
+        actions = agent.act(observations[t][kept])
+        assert actions.shape == (len(kept), 2)
+        assert np.allclose(actions, full[t][kept], atol=1e-5), (t, actions, full[t][kept])
+        agent.observe(rewards[t][kept], costs[t][kept])

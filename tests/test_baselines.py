@@ -12,7 +12,7 @@ from agents.common.baselines import discounted_budget
 from agents.mtcdt import target_return
 from agents.mtcoptidice import optimal_correction, soft_chi, soft_chi_prime, soft_chi_prime_inverse
 from agents.mtcpq import cost_critic_loss, dual_step
-from conftest import SMALL_TASKS
+from conftest import SMALL_TASKS, assert_dropping_slots_keeps_actions
 from mtsafe_bench import registry
 from mtsafe_bench.agent import TaskContext, TrainingData
 from mtsafe_bench.datasets import build
@@ -168,3 +168,4 @@ def test_baseline_trains_saves_loads_and_acts_on_all_nine_tasks(name, agent_data
         rewards, costs = rng.uniform(0, 2, 9), rng.uniform(0, 1, 9)
         agent.observe(rewards, costs)
         loaded.observe(rewards, costs)
+    assert_dropping_slots_keeps_actions(agent, contexts)

@@ -9,7 +9,7 @@ import torch
 from agents.cdcp import CDCPAgent, GradSync, TaskWeights
 from agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
 from agents.common.sequences import discounted_to_go, sample_windows, task_windows
-from conftest import SMALL_TASKS, fixed_batch_loss
+from conftest import SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
 from mtsafe_bench.protocols import get_protocol
@@ -147,6 +147,13 @@ def test_cost_condition_tracks_budget_and_save_load_gives_identical_actions(trai
     agent.reset(batch)
     loaded.reset(batch)
     assert np.array_equal(agent.act(observations), loaded.act(observations))
+
+
+def test_dropping_finished_slots_keeps_the_other_slots_actions(trained):
+    agent, contexts, _ = trained
+    slots = [contexts[task].with_(seed=seed, cost_threshold=threshold) for seed, (task, threshold)
+             in enumerate([(t, th) for t in SMALL_TASKS for th in (30.0, 25.0, 0.0)])]
+    assert_dropping_slots_keeps_actions(agent, slots, keep=(1, 3, 4))
 
 
 def test_a_lower_cost_condition_gives_slower_actions_as_in_the_data(trained):

@@ -8,7 +8,7 @@ import torch
 from agents.cdcp import CDCPAgent
 from agents.cmtdd import CMTDDAgent, InverseDynamics
 from agents.cmtdiff import CMTDiffAgent
-from conftest import SMALL_TASKS, fixed_batch_loss
+from conftest import SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
 from mtsafe_bench.protocols import get_protocol
@@ -57,6 +57,11 @@ def test_save_load_gives_identical_actions_on_all_nine_tasks(trained, data, tmp_
     actions = agent.act(observations)
     assert actions.shape == (9, 2) and np.isfinite(actions).all() and np.abs(actions).max() <= 1.0
     assert np.array_equal(actions, loaded.act(observations))
+
+
+def test_dropping_finished_slots_keeps_the_other_slots_actions(trained, data):
+    agent, _ = trained
+    assert_dropping_slots_keeps_actions(agent, nine_task_contexts(data))
 
 
 def test_cmtdd_plans_start_exactly_at_the_current_state(data):

@@ -82,12 +82,16 @@ class PerSlotNoise(Agent):
     the real agents do, so a slot's actions must not depend on its batch-mates."""
 
     needs_training = False
+    SLOT_STATE = ("bias", "rngs")
 
     def reset(self, contexts):
         self.bias = np.array([[0.3 + 0.05 * (c.task_index % 3), 0.02 * (c.task_index % 2)] for c in contexts])
         self.rngs = [np.random.default_rng(c.seed) for c in contexts]
+        self.rows = []
 
     def act(self, observations):
+        assert len(observations) == len(self.rngs)
+        self.rows.append(len(observations))
         noise = np.stack([rng.normal(0.0, 0.1, 2) for rng in self.rngs])
         return np.clip(self.bias + noise, -1.0, 1.0)
 
@@ -99,7 +103,10 @@ class PerSlotNoise(Agent):
         return cls()
 
 
-def test_a_batch_across_tasks_gives_each_episode_what_its_own_task_batch_gives(agent_data):
+@pytest.mark.parametrize("drops_slots", [True, False])
+def test_a_batch_across_tasks_gives_each_episode_what_its_own_task_batch_gives(agent_data, drops_slots):
+    """With or without dropping finished slots (`SLOT_STATE`), each episode's record is the one it
+    gets in its own task's batch."""
     contexts = task_contexts(["EasyMean", "MediumSparse"], get_protocol("thresholds"), "tiny", 25.0)
     alone = []
     for task in contexts:
@@ -108,7 +115,15 @@ def test_a_batch_across_tasks_gives_each_episode_what_its_own_task_batch_gives(a
     mixed = []
     slots = [(contexts["MediumSparse"], 0.0, 1), (contexts["EasyMean"], 25.0, 0), (contexts["MediumSparse"], 25.0, 0),
              (contexts["EasyMean"], 0.0, 1)]
-    evaluate_batch(PerSlotNoise(), slots, seed=3, on_episode=mixed.append, max_steps=40)
+    agent = PerSlotNoise()
+    if not drops_slots:
+        agent.SLOT_STATE = None
+    evaluate_batch(agent, slots, seed=3, on_episode=mixed.append, max_steps=40)
+    lengths = sorted(r["length"] for r in mixed)
+    assert lengths[0] < lengths[-1]  # the episodes end at different steps, so dropping is exercised
+    # act sees one row per running episode when the agent drops finished slots, else always all four
+    running = [sum(length > step for length in lengths) for step in range(lengths[-1])]
+    assert agent.rows == (running if drops_slots else [4] * lengths[-1])
 
     def key(record):
         return record["task"], record["threshold"], record["episode"]

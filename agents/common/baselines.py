@@ -46,6 +46,8 @@ class TaskIDPolicyAgent(TorchAgent):
     """Acting for the agents whose policy is `self.net.actor(normalised obs, task ids)`, a
     distribution with a `mode` (MTCPQ, MTCOptiDICE): deterministic at evaluation."""
 
+    SLOT_STATE = ("_task_ids",)
+
     def reset(self, contexts: Sequence[TaskContext]) -> None:
         if self.spec is None:
             raise AgentError(f"agent {self.name!r} must be fitted or loaded before it acts")

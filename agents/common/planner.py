@@ -112,6 +112,7 @@ class DiffusionPlanner(TorchAgent):
     """Base agent of the diffusion planners; see the module docstring for the hooks."""
 
     target = "actions"
+    SLOT_STATE = ("_contexts", "_generators", "_rngs", "_cost_scale", "_threshold", "_spent", "_history", "_plan")
 
     def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
         super().__init__(config, preset, seed)
