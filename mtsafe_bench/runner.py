@@ -199,15 +199,14 @@ def _evaluate_job(job: EvalJob) -> int:
     agent = load_agent(job.plan.entry.cls, job.model, job.snapshot)
     agent.name = job.plan.entry.name
     agent.config.update({k: v for k, v in job.plan.config.items() if k in agent.EVAL_KEYS})
-    plan = job.plan
+    plan, version = job.plan, code_version()  # once per batch: it asks git
     bases = {}
     for part in job.parts:
         task, refs = part.context.task, part.normalization
         bases[task] = {"agent": plan.label, "config_hash": plan.config_hash, "protocol": plan.protocol.name,
                        "preset": plan.preset.name, "task": task, "seed": job.seed,
                        "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
-                       "reward_min": refs["reward_min"], "reward_max": refs["reward_max"],
-                       "code_version": code_version()}
+                       "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": version}
         if job.train_step is not None:
             bases[task]["train_step"] = job.train_step
     path = plan.results_path if job.train_step is None else plan.curves_path
@@ -228,8 +227,9 @@ def _evaluate_job(job: EvalJob) -> int:
 
 def batched_jobs(plan: RunPlan, model: Path, seed: int, parts: Sequence[TaskSlots], workers: int,
                  snapshot: Path | None = None, train_step: int | None = None) -> list[EvalJob]:
-    """The tasks' pending episodes as one batch per worker: all in one with one worker (a planner's
-    `act` costs about the same for 3 rows as for 27), else spread longest scene first, round robin."""
+    """The tasks' pending episodes as one batch per worker: all in one with one worker (one `act`
+    call per step instead of one per task; finished slots are dropped, docs/performance.md), else
+    spread over the workers longest scene first, round robin."""
     n = max(1, min(workers, len(parts)))
     ordered = sorted(parts, key=lambda part: -SCENE_LENGTH[get_task(part.context.task).scenario])
     groups = [tuple(ordered[i::n]) for i in range(n)]
