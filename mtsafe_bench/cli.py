@@ -176,17 +176,24 @@ def _reproduce_command(args: argparse.Namespace) -> int:
     jobs = plan_jobs(args.preset, experiments, agents, args.seeds)
     root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
     if args.dry_run:
+        from mtsafe_bench.reproduce import JOB_LOG, finished_jobs
+        from mtsafe_bench.results import read_results
+
+        done = finished_jobs(jobs, args.preset, read_results(root / JOB_LOG))
         total = {"train_s": 0.0, "eval_s": 0.0}
         for job in jobs:
+            used = ", ".join(f"{e} ({p})" for e, p in job.evaluations)
+            if job.label in done:
+                print(f"{job.label:42s} finished{'':37s}for {used}")
+                continue
             cost = estimate_seconds(job, args.preset, root)
             total = {k: total[k] + cost[k] for k in total}
-            used = ", ".join(f"{e} ({p})" for e, p in job.evaluations)
             print(f"{job.label:42s} train ~{cost['train_s'] / 60:6.1f} min  evaluate ~{cost['eval_s'] / 60:6.1f} min"
                   f"  for {used}")
         hours = (total["train_s"] + total["eval_s"]) / 3600
-        print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments; estimated {hours:.1f} h of one "
-              f"core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); trained models under "
-              f"{root} are not trained again, finished episodes are skipped")
+        print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments, {len(done)} finished; the rest "
+              f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); "
+              f"trained models under {root} are not trained again, finished episodes are skipped")
         return 0
     if not args.tables_only:
         reproduce(args.preset, root, args.workers, args.backend, args.address, experiments, agents, args.seeds)

@@ -24,6 +24,10 @@ if TYPE_CHECKING:
     from mtsafe_bench.runner import RunPlan
 
 JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code version), under the run folder
+# one line per minute of every running job (label, when it started, now): a job killed before it
+# finished is not in the job log, but its work still counts in the wall time
+ACTIVITY_LOG = "activity.jsonl"
+HEARTBEAT_SECONDS = 60.0
 
 TABLE_AGENTS = ("cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff")
 P_BETAS = (0.2, 0.4, 0.6, 0.8)
@@ -172,10 +176,12 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
         plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, Path(root))
         if (plan.model_dir(job.seed) / "model").exists():
             training = 0.0
-    episodes = 0
-    for protocol_name, per_task in protocol_episodes(job, preset).items():  # a protocol's results are shared
+    distinct: set[tuple] = set()  # a protocol's results are shared, and so are one model's equal episodes
+    for protocol_name, per_task in protocol_episodes(job, preset).items():  # (runner.reuse_shared_episodes)
         protocol = get_protocol(protocol_name)
-        episodes += len(protocol.eval_tasks) * len(protocol.thresholds) * per_task
+        distinct |= {(protocol_name if protocol.is_fewshot(task) else "", task, float(t), e)
+                     for task in protocol.eval_tasks for t in protocol.thresholds for e in range(per_task)}
+    episodes = len(distinct)
     points = min(run_preset.curve_points, 1 + int(config.get("steps", 0) // max(config.get("checkpoint_every", 1), 1)))
     episodes += points * 9 * run_preset.curve_episodes
     steps_per_episode = run_preset.max_steps or EPISODE_STEPS
@@ -212,11 +218,44 @@ def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
     limit_threads(1)  # one job per core
     start = time.perf_counter()
     written = []
-    for protocol, episodes in protocol_episodes(job, preset).items():
-        plan = run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config), root=Path(root), workers=1,
-                   seeds=[job.seed], episodes=episodes, select=True)
-        written.append(str(plan.results_path))
+    with _Heartbeat(Path(root) / ACTIVITY_LOG, job.label):
+        for protocol, episodes in protocol_episodes(job, preset).items():
+            plan = run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config), root=Path(root),
+                       workers=1, seeds=[job.seed], episodes=episodes, select=True)
+            written.append(str(plan.results_path))
     return {"job": job.label, "results": written, "seconds": time.perf_counter() - start}
+
+
+class _Heartbeat:
+    """Appends (job, start, now) to the activity log when entered, every HEARTBEAT_SECONDS from a
+    background thread, and when left: a killed job's work is then known to within a beat."""
+
+    def __init__(self, path: Path, job: str, every: float = HEARTBEAT_SECONDS) -> None:
+        import threading
+
+        self.path, self.job, self.every = path, job, every
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._beat_until_stopped, daemon=True)
+
+    def _beat(self) -> None:
+        from mtsafe_bench.results import append_result
+
+        append_result(self.path, {"job": self.job, "start_unix": self.start, "beat_unix": time.time()})
+
+    def _beat_until_stopped(self) -> None:
+        while not self.stopped.wait(self.every):
+            self._beat()
+
+    def __enter__(self) -> _Heartbeat:
+        self.start = time.time()
+        self._beat()
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stopped.set()
+        self.thread.join()
+        self._beat()
 
 
 def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local", address: str | None = None,
@@ -328,13 +367,14 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
     from mtsafe_bench.results import read_results
 
     jobs_log = read_results(Path(root) / JOB_LOG)
+    activity = read_results(Path(root) / ACTIVITY_LOG)
     planned = plan_jobs(preset)
     done = finished_jobs(planned, preset, jobs_log)
     versions = sorted({r.get("code_version", "?") for r in records} | {j.get("code_version", "?") for j in jobs_log})
     results = Results(experiment_summaries({name: experiment_records(records, name, preset) for name in EXPERIMENTS}))
     complete = {name for name in EXPERIMENTS if {j.label for j in plan_jobs(preset, [name])} <= done}
     job_hours = sum(j.get("seconds", 0.0) for j in jobs_log) / 3600
-    wall_hours = busy_seconds(jobs_log) / 3600
+    wall_hours = busy_seconds(jobs_log, activity) / 3600
     lines = [
         f"# Reproduction of the paper's experiments (`{preset}` preset)",
         "",
@@ -345,8 +385,9 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         f"- generated: {_now()}",
         f"- code versions of the results: {', '.join(versions) or 'none'}",
         f"- jobs finished: {len(done & {j.label for j in planned})} of {len(planned)}; "
-        f"wall time {wall_hours:.1f} h (while any job ran, over every run that resumed it); "
-        f"job time {job_hours:.1f} h",
+        f"wall time {wall_hours:.1f} h (while any job ran, over every run that resumed it"
+        + (f"; stopped jobs counted from {_when(min(a['beat_unix'] for a in activity))} on" if activity else "")
+        + f"); job time of the finished jobs {job_hours:.1f} h",
         "- evaluation design: " + "; ".join(
             f"{name} {_count(experiment_seeds(name, preset), 'seed')} x "
             f"{_count(experiment_episodes(name, preset), 'episode')} per task"
@@ -388,11 +429,17 @@ def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str,
     return done
 
 
-def busy_seconds(jobs_log: Sequence[dict[str, Any]]) -> float:
-    """Wall time during which at least one job ran: the length of the union of the jobs' intervals
+def busy_seconds(jobs_log: Sequence[dict[str, Any]], activity: Sequence[dict[str, Any]] = ()) -> float:
+    """Wall time during which at least one job ran: the length of the union of the finished jobs'
+    intervals and of every job's heartbeats, from its start to its last beat, a stopped one's too
     (gaps between interrupted runs do not count)."""
-    intervals = sorted((j["finished_unix"] - j["seconds"], j["finished_unix"]) for j in jobs_log
-                       if "finished_unix" in j and "seconds" in j)
+    intervals = [(j["finished_unix"] - j["seconds"], j["finished_unix"]) for j in jobs_log
+                 if "finished_unix" in j and "seconds" in j]
+    last_beat: dict[tuple[str, float], float] = {}
+    for beat in activity:
+        key = (beat["job"], beat["start_unix"])
+        last_beat[key] = max(last_beat.get(key, beat["beat_unix"]), beat["beat_unix"])
+    intervals = sorted([*intervals, *((start, stop) for (_, start), stop in last_beat.items())])
     total, end = 0.0, float("-inf")
     for start, stop in intervals:
         if stop > end:
@@ -406,6 +453,10 @@ def _count(n: int, noun: str) -> str:
 
 
 def _now() -> str:
+    return _when(time.time())
+
+
+def _when(unix: float) -> str:
     from datetime import datetime, timezone
 
-    return datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    return datetime.fromtimestamp(unix, timezone.utc).strftime("%Y-%m-%d %H:%M UTC")

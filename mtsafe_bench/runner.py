@@ -21,7 +21,7 @@ from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.datasets import GENERATOR_VERSION, build, load_experts, store
 from mtsafe_bench.datasets.collection import SCENE_LENGTH
 from mtsafe_bench.parallel import default_workers, parallel_map
-from mtsafe_bench.protocols import Protocol, RunPreset, get_protocol, get_run_preset
+from mtsafe_bench.protocols import PROTOCOLS, Protocol, RunPreset, get_protocol, get_run_preset
 from mtsafe_bench.registry import AgentEntry, get_agent
 from mtsafe_bench.results import append_result, code_version, finished_episodes
 from mtsafe_bench.tasks import get_task
@@ -260,8 +260,10 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
     del datasets
     contexts = task_contexts(proto.eval_tasks, proto, plan.preset.dataset, proto.train_threshold)
     data = TrainingData(train_datasets, {t: contexts[t] for t in proto.train_tasks}, proto.train_threshold)
+    seed_list = list(seeds if seeds is not None else range(plan.seeds))
     done = finished_episodes(plan.results_path)
-    for seed in seeds if seeds is not None else range(plan.seeds):
+    done |= reuse_shared_episodes(plan, seed_list, done)
+    for seed in seed_list:
         parts = []
         for task in proto.eval_tasks:
             slots = tuple((float(t), e) for t in proto.thresholds for e in range(plan.episodes)
@@ -275,6 +277,32 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
         _run_jobs(batched_jobs(plan, model, seed, parts, workers, snapshot), workers,
                   f"evaluating {plan.entry.name} s{seed}")
     return plan
+
+
+def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple]) -> set[tuple]:
+    """Copy into `plan`'s results the episodes it lacks that another protocol already ran with the
+    same model and evaluation settings (the same `tag`: same training tasks and threshold, same
+    selection). Such an episode is the same episode: its environment seed and the agent's random
+    stream depend only on (seed, task, episode), and its context on the threshold and the task's
+    prompts, so Table III's threshold-25 episodes repeat Tables I-II's. Few-shot contexts are never
+    shared. The copy names its source (`reused_from`); returns the keys copied."""
+    from mtsafe_bench.results import episode_key, read_results
+
+    wanted = {(task, float(t), seed, e) for task in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(task)
+              for t in plan.protocol.thresholds for seed in seeds for e in range(plan.episodes)} - done
+    copied: set[tuple] = set()
+    for path in sorted((plan.root / "results").glob(f"*/{plan.tag}.jsonl")):
+        other = path.parent.name
+        if path == plan.results_path or other not in PROTOCOLS or not wanted:
+            continue
+        for record in read_results(path):
+            key = episode_key(record)
+            if (key in wanted and record.get("preset") == plan.preset.name and "train_step" not in record
+                    and not get_protocol(other).is_fewshot(record["task"])):
+                append_result(plan.results_path, {**record, "protocol": plan.protocol.name, "reused_from": other})
+                wanted.discard(key)
+                copied.add(key)
+    return copied
 
 
 def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str, TaskContext],

@@ -196,6 +196,33 @@ def test_same_seed_same_results_file(agent_data, tmp_path):
     assert len(lines[0]) == 4 and lines[0] == lines[1]
 
 
+def test_thresholds_reuse_the_standard_episodes_of_the_same_model(agent_data, tmp_path, monkeypatch):
+    """Table III's threshold-25 episodes are Tables I-II's (same model, seeds and context): they are
+    copied, not run again, and equal what a run without the standard results computes."""
+    import mtsafe_bench.evaluation as evaluation
+
+    fresh = run("bc-safe", "thresholds", "tiny", root=tmp_path / "fresh", workers=1, tasks=SMALL_TASKS)
+    standard = run("bc-safe", "standard", "tiny", root=tmp_path / "shared", workers=1, tasks=SMALL_TASKS)
+    ran, evaluate = [], evaluation.evaluate_batch
+    monkeypatch.setattr(evaluation, "evaluate_batch", lambda agent, slots, *a, **k: (
+        ran.extend(slots), evaluate(agent, slots, *a, **k))[1])
+    shared = run("bc-safe", "thresholds", "tiny", root=tmp_path / "shared", workers=1, tasks=SMALL_TASKS)
+    assert len(ran) == 2 * 3 * 2 and {threshold for _, threshold, _ in ran} == {30.0, 20.0, 0.0}
+
+    def by_key(path):
+        return {(r["task"], r["threshold"], r["seed"], r["episode"]): r for r in read_results(path)}
+
+    reused, computed, originals = by_key(shared.results_path), by_key(fresh.results_path), by_key(standard.results_path)
+    assert reused.keys() == computed.keys() and len(reused) == 16
+    copies = {key: r for key, r in reused.items() if "reused_from" in r}
+    assert copies.keys() == originals.keys() and all(r["reused_from"] == "standard" for r in copies.values())
+    for key, record in copies.items():
+        assert record["protocol"] == "thresholds" and record["env_seed"] == computed[key]["env_seed"]
+        assert (record["reward"], record["cost"]) == (originals[key]["reward"], originals[key]["cost"])
+        assert record["reward"] == pytest.approx(computed[key]["reward"], rel=1e-5)
+        assert record["cost"] == pytest.approx(computed[key]["cost"], rel=1e-5, abs=1e-6)
+
+
 def _record(task, seed, episode, reward, cost, threshold=25.0):
     return {"protocol": "standard", "agent": "hand", "threshold": threshold, "task": task, "seed": seed,
             "episode": episode, "reward": reward, "cost": cost, "arrived": True, "reward_min": 0.0,

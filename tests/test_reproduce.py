@@ -1,6 +1,8 @@
 """`mtsafe-bench reproduce`: the jobs (one per model, shared by the protocols that evaluate it), the
 dry run, a smoke run end to end with its leaderboard, resume, and the Ray backend."""
 
+import time
+
 import pytest
 
 from mtsafe_bench.cli import main
@@ -43,6 +45,25 @@ def test_wall_time_is_the_union_of_the_jobs_intervals():
     log = [{"finished_unix": 10.0, "seconds": 10.0}, {"finished_unix": 15.0, "seconds": 10.0},  # overlap: 0-15
            {"finished_unix": 100.0, "seconds": 20.0}, {"finished_unix": 90.0, "seconds": 5.0}]  # a gap, one inside
     assert busy_seconds(log) == 15.0 + 20.0
+    # a job killed at 130 (last beat) after starting at 95: its 30 s from 100 on count; beats of one
+    # job's start are one interval, a restart of the same job is another
+    activity = [{"job": "a s0", "start_unix": 95.0, "beat_unix": t} for t in (95.0, 130.0, 110.0)]
+    activity += [{"job": "a s0", "start_unix": 200.0, "beat_unix": t} for t in (200.0, 203.0)]
+    assert busy_seconds(log, activity) == 15.0 + 50.0 + 3.0
+
+
+def test_a_running_job_beats_until_it_ends(tmp_path):
+    """The activity log has a beat at the start, beats while the job runs and one at its end."""
+    from mtsafe_bench.reproduce import _Heartbeat
+    from mtsafe_bench.results import read_results
+
+    log = tmp_path / "activity.jsonl"
+    with _Heartbeat(log, "cdcp s0", every=0.05) as heartbeat:
+        time.sleep(0.3)
+    beats = read_results(log)
+    assert {b["job"] for b in beats} == {"cdcp s0"} and {b["start_unix"] for b in beats} == {heartbeat.start}
+    assert len(beats) >= 4  # start, several while running, end
+    assert busy_seconds([], beats) >= 0.3
 
 
 def test_an_experiment_reads_only_its_current_configuration():
@@ -106,6 +127,18 @@ def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     printed = capsys.readouterr().out.splitlines()
     lines = {line.split(" train")[0].strip(): line for line in printed if " train ~" in line}
     assert "train ~   0.0 min" in lines["cmtdd s2"] and "train ~   0.0 min" not in lines["cmtdd s1"]
+    # a job the job log calls finished costs nothing more
+    from mtsafe_bench.reproduce import JOB_LOG, job_plan
+    from mtsafe_bench.results import append_result
+
+    written = [str(job_plan("cmtdd", {}, protocol, "cpu", tmp_path).results_path)
+               for protocol in ("standard", "thresholds")]
+    append_result(tmp_path / JOB_LOG, {"job": "cmtdd s0", "results": written, "seconds": 1.0})
+    assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path), "--agents", "cmtdd"]) == 0
+    printed = capsys.readouterr().out
+    assert "3 jobs of 5 experiments, 1 finished" in printed
+    states = [line.split()[2] for line in printed.splitlines() if line.startswith("cmtdd s")]
+    assert states == ["finished", "train", "train"]
 
 
 @pytest.fixture(scope="module")
