@@ -89,7 +89,8 @@ class Job:
 
 def plan_jobs(preset: str, experiments: Sequence[str] | None = None, agents: Sequence[str] | None = None,
               seeds: int | None = None) -> list[Job]:
-    """The jobs of the chosen experiments (default: all), deduplicated by model."""
+    """The jobs of the chosen experiments (default: all), deduplicated by model, seed by seed: a run
+    stopped part-way has every experiment's first seeds, not all seeds of the first experiments."""
     run_preset = get_run_preset(REPRODUCE_PRESETS[_check_preset(preset)])
     chosen = list(experiments or EXPERIMENTS)
     unknown = [e for e in chosen if e not in EXPERIMENTS]
@@ -109,8 +110,9 @@ def plan_jobs(preset: str, experiments: Sequence[str] | None = None, agents: Seq
                 evaluations = jobs.setdefault((*model_key, seed), [])
                 if (name, experiment.protocol) not in evaluations:
                     evaluations.append((name, experiment.protocol))
-    return [Job(agent, config, seed, tuple(evaluations), split)
-            for (agent, config, split, seed), evaluations in jobs.items()]
+    planned = [Job(agent, config, seed, tuple(evaluations), split)
+               for (agent, config, split, seed), evaluations in jobs.items()]
+    return sorted(planned, key=lambda job: job.seed)  # stable: experiment order within a seed
 
 
 def experiment_seeds(name: str, preset: str) -> int:

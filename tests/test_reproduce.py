@@ -33,6 +33,9 @@ def test_jobs_cover_every_experiment_and_train_each_model_once():
     # 6 table agents x 3 seeds; the 2 few-shot models, 3 ablations and 3 other p_betas x 2 seeds (at cpu)
     assert len(jobs) == len(TABLE_AGENTS) * 3 + (2 + 3 + 3) * 2
     assert {job.seed for job in fewshot} == {0, 1}
+    # seed by seed, in experiment order within a seed: a stopped run has every experiment's seed 0
+    assert [job.seed for job in jobs] == sorted(job.seed for job in jobs)
+    assert [job.label for job in jobs[:3]] == ["cdcp s0", "mtcpq s0", "mtcoptidice s0"]
     assert len(plan_jobs("paper")) == (len(TABLE_AGENTS) + 2 + 3 + 3) * 3
     assert len(plan_jobs("cpu", seeds=1)) == len(TABLE_AGENTS) + 2 + 3 + 3
     with pytest.raises(ValueError, match="unknown experiments"):
