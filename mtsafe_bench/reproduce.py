@@ -28,6 +28,7 @@ JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code 
 # finished is not in the job log, but its work still counts in the wall time
 ACTIVITY_LOG = "activity.jsonl"
 HEARTBEAT_SECONDS = 60.0
+BEAT_GAP_SECONDS = 2.5 * HEARTBEAT_SECONDS  # a longer gap between a job's beats: it was not running
 
 TABLE_AGENTS = ("cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff")
 P_BETAS = (0.2, 0.4, 0.6, 0.8)
@@ -388,7 +389,8 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         f"- code versions of the results: {', '.join(versions) or 'none'}",
         f"- jobs finished: {len(done & {j.label for j in planned})} of {len(planned)}; "
         f"wall time {wall_hours:.1f} h (while any job ran, over every run that resumed it"
-        + (f"; stopped jobs counted from {_when(min(a['beat_unix'] for a in activity))} on" if activity else "")
+        + (f"; from {_when(min(a['beat_unix'] for a in activity))} on by the jobs' heartbeats, which count "
+           "stopped jobs and leave pauses out" if activity else "")
         + f"); job time of the finished jobs {job_hours:.1f} h",
         "- evaluation design: " + "; ".join(
             f"{name} {_count(experiment_seeds(name, preset), 'seed')} x "
@@ -432,18 +434,25 @@ def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str,
 
 
 def busy_seconds(jobs_log: Sequence[dict[str, Any]], activity: Sequence[dict[str, Any]] = ()) -> float:
-    """Wall time during which at least one job ran: the length of the union of the finished jobs'
-    intervals and of every job's heartbeats, from its start to its last beat, a stopped one's too
-    (gaps between interrupted runs do not count)."""
-    intervals = [(j["finished_unix"] - j["seconds"], j["finished_unix"]) for j in jobs_log
-                 if "finished_unix" in j and "seconds" in j]
-    last_beat: dict[tuple[str, float], float] = {}
+    """Wall time during which at least one job ran: the length of the union of the jobs' running
+    intervals. A job with heartbeats ran between consecutive beats closer than BEAT_GAP_SECONDS, so
+    a stopped job's work counts and a paused run's pause (or the gap between interrupted runs) does
+    not; a finished job without beats (logged before they existed) ran its logged `seconds`."""
+    beats: dict[tuple[str, float], list[float]] = {}
     for beat in activity:
-        key = (beat["job"], beat["start_unix"])
-        last_beat[key] = max(last_beat.get(key, beat["beat_unix"]), beat["beat_unix"])
-    intervals = sorted([*intervals, *((start, stop) for (_, start), stop in last_beat.items())])
+        beats.setdefault((beat["job"], beat["start_unix"]), []).append(beat["beat_unix"])
+    intervals = []
+    for times in beats.values():
+        times.sort()
+        intervals += [(a, b) for a, b in zip(times, times[1:], strict=False) if b - a <= BEAT_GAP_SECONDS]
+    for job in jobs_log:
+        if "finished_unix" not in job or "seconds" not in job:
+            continue
+        start, stop = job["finished_unix"] - job["seconds"], job["finished_unix"]
+        if not any(label == job.get("job") and start - 1.0 <= began <= stop for label, began in beats):
+            intervals.append((start, stop))
     total, end = 0.0, float("-inf")
-    for start, stop in intervals:
+    for start, stop in sorted(intervals):
         if stop > end:
             total += stop - max(start, end)
             end = stop
