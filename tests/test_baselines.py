@@ -98,7 +98,7 @@ def test_soft_chi_f_its_derivative_and_the_closed_form_correction():
     # w* = max(0, (f')^-1(e / alpha)) maximises w e - alpha f(w) over w >= 0
     grid = torch.linspace(0.0, 6.0, 60001, dtype=torch.float64)
     for e in (-3.0, -0.2, 0.0, 0.4, 2.0):
-        best = grid[torch.argmax(grid * e - 0.5 * soft_chi(grid))]
+        best = grid[torch.argmax(grid * e - 0.5 * soft_chi(grid))].item()
         assert optimal_correction(torch.tensor([e], dtype=torch.float64), 0.5).item() == pytest.approx(best, abs=2e-4)
 
 
