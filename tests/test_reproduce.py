@@ -53,7 +53,7 @@ def test_wall_time_is_the_union_of_the_jobs_intervals():
     activity = [{"job": "a s0", "start_unix": 95.0, "beat_unix": t} for t in (95.0, 130.0, 110.0)]
     activity += [{"job": "a s0", "start_unix": 200.0, "beat_unix": t} for t in (200.0, 203.0)]
     assert busy_seconds(log, activity) == 15.0 + 50.0 + 3.0
-    # a job paused (SIGSTOP) from 400 to 1000 and finished at 1030: its beats say it ran 60 + 30 s,
+    # a job paused (SIGSTOP) from 400 to 1000 and finished at 1030: its beats say it ran 100 + 30 s,
     # though the job log says it took 730 s
     paused = [{"job": "b s0", "start_unix": 300.0, "beat_unix": t} for t in (300.0, 340.0, 400.0, 1000.0, 1030.0)]
     finished = {"job": "b s0", "finished_unix": 1030.0, "seconds": 730.0}
