@@ -156,7 +156,7 @@ def evaluate_batch(
         components = np.zeros((size, len(COST_COMPONENTS)))
         warned = [False]
         while active.any():
-            actions = np.zeros((size, 2))  # a finished slot's action is ignored (HoldAfterEnd)
+            actions = np.zeros(envs.action_space.shape)  # a finished slot's action is ignored (HoldAfterEnd)
             actions[held] = checked_actions(agent, np.asarray(observations, dtype=np.float32)[held], warned)
             observations, rewards, terminated, truncated, infos = envs.step(actions)
             ended = (terminated | truncated) & active

@@ -292,14 +292,15 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple])
               for t in plan.protocol.thresholds for seed in seeds for e in range(plan.episodes)} - done
     copied: set[tuple] = set()
     for path in sorted((plan.root / "results").glob(f"*/{plan.tag}.jsonl")):
-        other = path.parent.name
-        if path == plan.results_path or other not in PROTOCOLS or not wanted:
+        source = PROTOCOLS.get(path.parent.name)  # None: the curves folder
+        if path == plan.results_path or source is None or not wanted:
             continue
         for record in read_results(path):
             key = episode_key(record)
             if (key in wanted and record.get("preset") == plan.preset.name and "train_step" not in record
-                    and not get_protocol(other).is_fewshot(record["task"])):
-                append_result(plan.results_path, {**record, "protocol": plan.protocol.name, "reused_from": other})
+                    and not source.is_fewshot(record["task"])):
+                append_result(plan.results_path, {**record, "protocol": plan.protocol.name,
+                                                  "reused_from": source.name})
                 wanted.discard(key)
                 copied.add(key)
     return copied
