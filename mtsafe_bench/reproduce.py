@@ -325,15 +325,20 @@ def experiment_records(records: Sequence[dict[str, Any]], name: str, preset: str
     their training curves, of its seeds, made with the configuration its jobs run now. A result of a
     superseded configuration (say, before an evaluation-only setting changed, so the same label) or
     of the same agent under another protocol's model (CDCP's few-shot curves) stays on disk but is
-    left out: each record's `config_hash` must be its plan's."""
+    left out: each record's `config_hash` must be its plan's (`curves_hash` for a curve record)."""
     experiment = EXPERIMENTS[name]
     current = {}
     for agent, config in experiment.entries:
         plan = job_plan(agent, dict(config), experiment.protocol, preset)
-        current[plan.label] = plan.config_hash
+        current[plan.label] = {"results": plan.config_hash, "curves": plan.curves_hash}
     n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
     n_episodes = experiment_episodes(name, preset)  # and one with fewer episodes the tables' others
-    return [r for r in records if current.get(r["agent"]) == r.get("config_hash") and r["seed"] < n_seeds
+
+    def is_current(record: dict[str, Any]) -> bool:
+        hashes = current.get(record["agent"], {})
+        return record.get("config_hash") == hashes.get("curves" if "train_step" in record else "results")
+
+    return [r for r in records if is_current(r) and r["seed"] < n_seeds
             and ("train_step" in r or (r["protocol"] == experiment.protocol and r["episode"] < n_episodes))]
 
 
@@ -406,6 +411,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "\"(partial)\": decided on the results finished so far, before all of the experiment's jobs have.",
         "",
         claims_markdown(results, complete),
+        *selection_lines({name: experiment_records(records, name, preset) for name in EXPERIMENTS}),
         "## Files",
         "",
         "One folder per experiment (its tables, per-task figures and training curves, from",
@@ -416,6 +422,35 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "",
     ]
     return "\n".join(lines)
+
+
+def selection_lines(by_experiment: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """A table of the training step each seed's reported model was selected at (`snapshot_step`,
+    mtsafe_bench.selection), against the last step of its curve: the reader sees which numbers come
+    from an earlier snapshot than the finished model."""
+    picks: dict[tuple[str, str], dict[int, str]] = {}
+    for records in by_experiment.values():  # one model per agent and seed within an experiment
+        last: dict[tuple[str, int], int] = {}
+        for r in records:
+            if "train_step" in r:
+                last[r["agent"], r["seed"]] = max(last.get((r["agent"], r["seed"]), 0), int(r["train_step"]))
+        for r in records:
+            if "snapshot_step" in r and "train_step" not in r:
+                model = "seen tasks" if r["protocol"] == "fewshot" else "all tasks"
+                final = last.get((r["agent"], r["seed"]))
+                picks.setdefault((r["agent"], model), {})[r["seed"]] = (
+                    f"{r['snapshot_step']}" + (f" of {final}" if final else ""))
+    if not picks:
+        return []
+    seeds = sorted({seed for per_seed in picks.values() for seed in per_seed})
+    lines = ["## Selected models", "",
+             "The training step of each seed's reported model, of its last curve point (the finished model):",
+             "within the threshold the best-rewarded snapshot, else the finished model (docs/protocols.md).", "",
+             "| agent | trained on | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+             "|---|---|" + "---|" * len(seeds)]
+    for (agent, model), per_seed in sorted(picks.items()):
+        lines.append(f"| {agent} | {model} | " + " | ".join(per_seed.get(s, "") for s in seeds) + " |")
+    return [*lines, ""]
 
 
 def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str, Any]]) -> set[str]:

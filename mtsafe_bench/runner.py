@@ -92,7 +92,9 @@ class RunPlan:
         """What the results depend on: the model and the evaluation-only settings."""
         evaluation = self.evaluation_config
         if self.select:  # a different model is reported; without selection the hash stays as it was
-            evaluation["select"] = {"rule": "best-safe-reward", "curve_episodes": self.curve_episodes,
+            from mtsafe_bench.selection import RULE
+
+            evaluation["select"] = {"rule": RULE, "curve_episodes": self.curve_episodes,
                                     "curve_points": self.curve_points}
         return store.config_hash({"model": self.model_hash, "evaluation": evaluation})
 
@@ -108,12 +110,16 @@ class RunPlan:
         return self.root / "results" / self.protocol.name / f"{self.tag}.jsonl"
 
     @property
+    def curves_hash(self) -> str:
+        """What training curves depend on: the model, the evaluation settings and the episodes per
+        point, not the selection rule, so the protocols that share a model (standard, thresholds)
+        share its curves and a new rule re-reads them. Curve records carry it as their `config_hash`."""
+        return store.config_hash({"model": self.model_hash, "evaluation": self.evaluation_config,
+                                  "episodes": self.curve_episodes})
+
+    @property
     def curves_path(self) -> Path:
-        """Training curves depend only on the model and the evaluation settings, so the protocols
-        that share a model (standard, thresholds) share its curves."""
-        key = store.config_hash({"model": self.model_hash, "evaluation": self.evaluation_config,
-                                 "episodes": self.curve_episodes})
-        return self.root / "results" / "curves" / f"{self.name}-{key}.jsonl"
+        return self.root / "results" / "curves" / f"{self.name}-{self.curves_hash}.jsonl"
 
     @property
     def seeds(self) -> int:
@@ -174,6 +180,7 @@ class EvalJob:
     threads: int
     snapshot: Path | None = None  # weights to evaluate instead of the final ones
     train_step: int | None = None  # set for evaluations during training (written to the curves file)
+    snapshot_step: int | None = None  # with selection: the training step of the reported weights
     progress: bool = False  # a per-episode progress bar (when the batch runs in the main process)
 
     @property
@@ -203,12 +210,15 @@ def _evaluate_job(job: EvalJob) -> int:
     bases = {}
     for part in job.parts:
         task, refs = part.context.task, part.normalization
-        bases[task] = {"agent": plan.label, "config_hash": plan.config_hash, "protocol": plan.protocol.name,
+        config_hash = plan.config_hash if job.train_step is None else plan.curves_hash
+        bases[task] = {"agent": plan.label, "config_hash": config_hash, "protocol": plan.protocol.name,
                        "preset": plan.preset.name, "task": task, "seed": job.seed,
                        "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
                        "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": version}
         if job.train_step is not None:
             bases[task]["train_step"] = job.train_step
+        if job.snapshot_step is not None:
+            bases[task]["snapshot_step"] = job.snapshot_step
     path = plan.results_path if job.train_step is None else plan.curves_path
     bar = tqdm(total=job.episodes, desc=f"episodes of {plan.entry.name} s{job.seed}", unit="episode", leave=False,
                disable=not job.progress)
@@ -226,7 +236,8 @@ def _evaluate_job(job: EvalJob) -> int:
 
 
 def batched_jobs(plan: RunPlan, model: Path, seed: int, parts: Sequence[TaskSlots], workers: int,
-                 snapshot: Path | None = None, train_step: int | None = None) -> list[EvalJob]:
+                 snapshot: Path | None = None, train_step: int | None = None,
+                 snapshot_step: int | None = None) -> list[EvalJob]:
     """The tasks' pending episodes as one batch per worker: all in one with one worker (one `act`
     call per step instead of one per task; finished slots are dropped, docs/performance.md), else
     spread over the workers longest scene first, round robin."""
@@ -234,7 +245,8 @@ def batched_jobs(plan: RunPlan, model: Path, seed: int, parts: Sequence[TaskSlot
     ordered = sorted(parts, key=lambda part: -SCENE_LENGTH[get_task(part.context.task).scenario])
     groups = [tuple(ordered[i::n]) for i in range(n)]
     threads = 1 if n > 1 else 0  # one torch thread per worker process
-    return [EvalJob(plan, model, seed, group, threads, snapshot, train_step, progress=n == 1) for group in groups]
+    return [EvalJob(plan, model, seed, group, threads, snapshot, train_step, snapshot_step, progress=n == 1)
+            for group in groups]
 
 
 def _run_jobs(jobs: list[EvalJob], workers: int, desc: str) -> None:
@@ -273,8 +285,9 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
         if not parts:
             continue
         model = trained_agent(plan, seed, data)
-        snapshot = selected_snapshot(plan, seed, model, contexts, normalization, workers) if plan.select else None
-        _run_jobs(batched_jobs(plan, model, seed, parts, workers, snapshot), workers,
+        step, snapshot = (selected_snapshot(plan, seed, model, contexts, normalization, workers)
+                          if plan.select else (None, None))
+        _run_jobs(batched_jobs(plan, model, seed, parts, workers, snapshot, snapshot_step=step), workers,
                   f"evaluating {plan.entry.name} s{seed}")
     return plan
 
@@ -307,9 +320,9 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple])
 
 
 def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str, TaskContext],
-                      normalization: dict[str, dict[str, float]], workers: int) -> Path | None:
-    """Evaluate the seed's missing training-curve points, then pick its best snapshot (None: the
-    finished model); see `mtsafe_bench.selection`."""
+                      normalization: dict[str, dict[str, float]], workers: int) -> tuple[int, Path | None]:
+    """Evaluate the seed's missing training-curve points, then pick its best snapshot: (its training
+    step, its weights; None for the finished model); see `mtsafe_bench.selection`."""
     from mtsafe_bench.results import read_results
     from mtsafe_bench.selection import CURVE_EPISODES_FROM, curve_key, select_step, snapshots
 
@@ -332,5 +345,5 @@ def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str,
     records = [r for r in read_results(plan.curves_path)
                if r["seed"] == seed and r["train_step"] in steps and r["task"] in plan.protocol.eval_tasks]
     best = select_step(records, threshold)
-    return dict(points)[best]
+    return best, dict(points)[best]
 

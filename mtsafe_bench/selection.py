@@ -6,8 +6,14 @@ checkpoint) and the finished model are evaluated on all evaluation tasks at the 
 `curve_episodes` episodes per task, on episode seeds disjoint from the reported evaluation's. Those
 results are the training curves (records with a `train_step`). The rule, the same for every agent:
 among the snapshots whose mean cost over the tasks is within the threshold, the one with the
-highest mean DSRL-normalised reward; if none is within it, the one with the lowest mean cost. Ties
-go to the later snapshot.
+highest mean DSRL-normalised reward; if none is within it, the finished model. Ties go to the later
+snapshot.
+
+Why the finished model when nothing is safe (and not the least costly snapshot, this rule's first
+version): a curve point is a few episodes (9 at `cpu`), and among unsafe snapshots the cheapest was
+most often the 1000-step one, by 1-7 cost points of noise, whose episodes leave the road early with
+little reward (docs/protocols.md, "Model selection"). Selection should only replace what training
+produced with a snapshot it has measured to be safe.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import numpy as np
 
 from mtsafe_bench.agent import Agent
 
+RULE = "best-safe-reward-else-final"  # part of every selected result's hash: a new rule, new results
 CURVE_EPISODES_FROM = 1000  # curve episodes are numbered from here: their seeds differ from the reported ones
 
 
@@ -64,4 +71,4 @@ def select_step(records: list[dict[str, Any]], threshold: float) -> int:
     safe = [step for step, (_, cost) in scores.items() if cost <= threshold]
     if safe:
         return max(safe, key=lambda step: (scores[step][0], step))
-    return min(scores, key=lambda step: (scores[step][1], -step))
+    return max(scores)  # the finished model: the last point of every curve

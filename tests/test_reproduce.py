@@ -80,18 +80,34 @@ def test_an_experiment_reads_only_its_current_configuration():
     under another protocol's model stay out of the tables; the current results and curves go in."""
     from mtsafe_bench.runner import plan_run
 
-    current = plan_run("cdcp", "standard", "smoke", select=True).config_hash
-    fewshot = plan_run("cdcp", "fewshot", "smoke", select=True).config_hash
-    assert current != fewshot
+    plan = plan_run("cdcp", "standard", "smoke", select=True)
+    current, curves = plan.config_hash, plan.curves_hash
+    fewshot = plan_run("cdcp", "fewshot", "smoke", select=True).curves_hash
+    assert len({current, curves, fewshot}) == 3
 
     def record(config_hash, protocol="standard", seed=0, **extra):
         return {"agent": "cdcp", "config_hash": config_hash, "protocol": protocol, "seed": seed, "episode": 0,
                 **extra}
 
-    records = [record(current), record("superseded"), record(current, train_step=10),
+    records = [record(current), record("superseded"), record(curves, train_step=10),
                record(fewshot, protocol="fewshot", train_step=10), record(current, protocol="thresholds"),
-               {**record(current), "agent": "cmtdiff"}]
+               {**record(current), "agent": "cmtdiff"}, record(current, train_step=10), record(curves)]
     assert experiment_records(records, "tables", "smoke") == [records[0], records[2]]
+
+
+def test_the_front_page_names_each_seeds_selected_step():
+    from mtsafe_bench.reproduce import selection_lines
+
+    def record(seed, protocol="standard", **extra):
+        return {"agent": "cdcp", "protocol": protocol, "seed": seed, **extra}
+
+    records = [record(0, train_step=1000), record(0, train_step=3000), record(0, snapshot_step=1000),
+               record(1, train_step=3000), record(1, snapshot_step=3000),
+               record(0, "fewshot", train_step=2000), record(0, "fewshot", snapshot_step=2000)]
+    lines = selection_lines({"tables": records[:5], "fewshot": records[5:]})
+    assert "| cdcp | all tasks | 1000 of 3000 | 3000 of 3000 |" in lines
+    assert "| cdcp | seen tasks | 2000 of 2000 |  |" in lines
+    assert selection_lines({"tables": [record(0, train_step=1000)]}) == []  # nothing reported yet
 
 
 def test_experiments_with_fewer_episodes_read_only_theirs():
@@ -182,6 +198,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert len(claim_rows) == 3 and "CDCP's Mean reward / cost: " in claim_rows[0]
     assert claim_rows[0].endswith(("| yes (partial) |", "| **no** (partial) |"))  # 2 of the 6 table agents ran
     assert "not run yet (no results of fewshot)" in readme
+    assert "## Selected models" in readme and "| cdcp | all tasks | " in readme
     sizes = {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     models = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
     assert main(args) == 0  # resumed: nothing is trained or evaluated again

@@ -20,7 +20,8 @@ def test_selection_prefers_the_best_reward_within_the_threshold():
     # step 30's mean cost is 20 <= 25 and mean reward 60 = step 20's: the tie goes to the later step
     assert select_step(records, 25.0) == 30
     assert select_step(records[:3], 25.0) == 20
-    assert select_step([record(10, 90, 40), record(20, 10, 35)], 25.0) == 20  # none safe: the lowest cost
+    # none safe: the finished model (the last step), even where an earlier snapshot cost less
+    assert select_step([record(10, 90, 40), record(20, 10, 30), record(30, 80, 35)], 25.0) == 30
     with pytest.raises(ValueError):
         select_step([], 25.0)
 
@@ -34,13 +35,14 @@ def test_run_with_selection_writes_curves_reports_the_chosen_snapshot_and_resume
     assert all(r["episode"] >= 1000 for r in curves)  # disjoint from the reported episodes' seeds
     results = read_results(plan.results_path)
     assert len(results) == 2 * 2 and all("train_step" not in r for r in results)
+    chosen = select_step(curves, 25.0)
+    assert {r["snapshot_step"] for r in results} == {chosen}  # each record names the weights it evaluated
 
     unselected = run("bc-safe", "standard", "tiny", config, root=tmp_path, workers=1, tasks=SMALL_TASKS)
     assert unselected.results_path != plan.results_path and unselected.model_dir(0) == plan.model_dir(0)
-    chosen = select_step(curves, 25.0)
     expected = None if chosen == 60 else plan.model_dir(0) / "snapshots" / f"{chosen:08d}.pt"
     # every curve point is on disk, so this evaluates nothing and only applies the rule
-    assert selected_snapshot(plan, 0, plan.model_dir(0) / "model", {}, {}, 1) == expected
+    assert selected_snapshot(plan, 0, plan.model_dir(0) / "model", {}, {}, 1) == (chosen, expected)
 
     size = plan.curves_path.stat().st_size
     run("bc-safe", "standard", "tiny", config, root=tmp_path, workers=1, tasks=SMALL_TASKS, select=True)
