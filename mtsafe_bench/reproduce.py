@@ -379,7 +379,8 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
     planned = plan_jobs(preset)
     done = finished_jobs(planned, preset, jobs_log)
     versions = sorted({r.get("code_version", "?") for r in records} | {j.get("code_version", "?") for j in jobs_log})
-    results = Results(experiment_summaries({name: experiment_records(records, name, preset) for name in EXPERIMENTS}))
+    by_experiment = {name: experiment_records(records, name, preset) for name in EXPERIMENTS}
+    results = Results(experiment_summaries(by_experiment))
     complete = {name for name in EXPERIMENTS if {j.label for j in plan_jobs(preset, [name])} <= done}
     job_hours = sum(j.get("seconds", 0.0) for j in jobs_log) / 3600
     wall_hours = busy_seconds(jobs_log, activity) / 3600
@@ -411,7 +412,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "\"(partial)\": decided on the results finished so far, before all of the experiment's jobs have.",
         "",
         claims_markdown(results, complete),
-        *selection_lines({name: experiment_records(records, name, preset) for name in EXPERIMENTS}),
+        *selection_lines(by_experiment),
         "## Files",
         "",
         "One folder per experiment (its tables, per-task figures and training curves, from",

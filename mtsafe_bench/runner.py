@@ -208,9 +208,9 @@ def _evaluate_job(job: EvalJob) -> int:
     agent.config.update({k: v for k, v in job.plan.config.items() if k in agent.EVAL_KEYS})
     plan, version = job.plan, code_version()  # once per batch: it asks git
     bases = {}
+    config_hash = plan.config_hash if job.train_step is None else plan.curves_hash
     for part in job.parts:
         task, refs = part.context.task, part.normalization
-        config_hash = plan.config_hash if job.train_step is None else plan.curves_hash
         bases[task] = {"agent": plan.label, "config_hash": config_hash, "protocol": plan.protocol.name,
                        "preset": plan.preset.name, "task": task, "seed": job.seed,
                        "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
