@@ -29,6 +29,7 @@ JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code 
 ACTIVITY_LOG = "activity.jsonl"
 HEARTBEAT_SECONDS = 60.0
 BEAT_GAP_SECONDS = 2.5 * HEARTBEAT_SECONDS  # a longer gap between a job's beats: it was not running
+RAW_FOLDER = "raw"  # under a published leaderboard: the run's records its tables are built from
 
 TABLE_AGENTS = ("cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff")
 P_BETAS = (0.2, 0.4, 0.6, 0.8)
@@ -271,6 +272,7 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
 
     jobs = plan_jobs(preset, experiments, agents, seeds)
     version = code_version()  # of the code the jobs start from
+    collect_datasets(preset, root, workers)
     bar = tqdm(total=len(jobs), desc=f"reproduce {preset}", unit="job")
     done: list[dict] = []
 
@@ -291,6 +293,19 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
         raise ValueError(f"unknown backend {backend!r}; use local or ray")
     bar.close()
     return done
+
+
+def collect_datasets(preset: str, root: Path, workers: int) -> None:
+    """Collect (or find in the cache) every task's data once, with all workers, before any job
+    starts. Otherwise on a fresh machine each of the first jobs collects the same 360 `cpu`
+    episodes by itself (the writes are atomic, so only time is lost: a core's worth per extra job).
+    A Ray cluster without a shared data folder still collects once per node. It beats like a job:
+    the wall time counts the collection."""
+    from mtsafe_bench.datasets import build
+    from mtsafe_bench.tasks import TASKS
+
+    with _Heartbeat(Path(root) / ACTIVITY_LOG, "datasets"):
+        build(list(TASKS), get_run_preset(REPRODUCE_PRESETS[preset]).dataset, workers=max(workers, 1))
 
 
 def _local(jobs: list[Job], preset: str, root: Path, workers: int, finished: Callable[[dict], None]) -> None:
@@ -359,11 +374,38 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
         chosen = [{**r, "protocol": experiment.protocol} for r in experiment_records(records, name, preset)]
         if any("train_step" not in r for r in chosen):
             written += build_leaderboard(chosen, Path(out) / name)
+    written += publish_raw_records(root, out)
     readme = Path(out) / "README.md"
-    # every file of the folder, the dataset cards of `datasets describe` too
-    files = [p.relative_to(out) for p in Path(out).rglob("*") if p.is_file() and p != readme]
+    # every file of the folder, the dataset cards of `datasets describe` too (the raw records in one line)
+    files = [p.relative_to(out) for p in Path(out).rglob("*")
+             if p.is_file() and p != readme and p.relative_to(out).parts[0] != RAW_FOLDER]
     readme.write_text(reproduction_readme(root, preset, records, files))
     return [*written, readme]
+
+
+def publish_raw_records(root: Path, out: Path) -> list[Path]:
+    """Copy the run's raw records (its results files, job log and heartbeats; no models) to
+    `<out>/raw`, replacing what an earlier build put there. Why: a run folder lives on one machine,
+    the published folder in the repository. From the copy anyone rebuilds the tables
+    (`reproduce --out <out>/raw --tables-only`), and a run on a fresh machine resumes from it (copy
+    it into the run folder): every finished job and episode is kept, only a job stopped part-way
+    trains again, its checkpoints being left behind."""
+    import os
+
+    target = Path(out) / RAW_FOLDER
+    if Path(root).resolve() == target.resolve():
+        return []  # rebuilding from the published records themselves
+    sources = [*sorted((Path(root) / "results").rglob("*.jsonl")), Path(root) / JOB_LOG, Path(root) / ACTIVITY_LOG]
+    shutil.rmtree(target, ignore_errors=True)
+    copied = []
+    for source in (s for s in sources if s.exists()):
+        destination = target / source.relative_to(root)
+        destination.parent.mkdir(parents=True, exist_ok=True)
+        partial = destination.with_name(destination.name + ".partial")
+        shutil.copyfile(source, partial)
+        os.replace(partial, destination)  # a reader never sees half a file
+        copied.append(destination)
+    return copied
 
 
 def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], files: Sequence[Path]) -> str:
@@ -420,6 +462,10 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "`mtsafe-bench datasets describe --preset {quick,cpu} --out leaderboard`.",
         "",
         *[f"- `{path}`" for path in sorted(files)],
+        f"- `{RAW_FOLDER}/`: the raw results all of these are built from, {len(records)} records of "
+        f"{len({(r['protocol'], r['agent']) for r in records})} result files, with the job log and the heartbeats "
+        f"(`mtsafe-bench reproduce --preset {preset} --out {RAW_FOLDER} --leaderboard <another folder> --tables-only` "
+        "builds the same folder again; a run resumes from a copy of it, docs/protocols.md)",
         "",
     ]
     return "\n".join(lines)

@@ -1,6 +1,7 @@
 """`mtsafe-bench reproduce`: the jobs (one per model, shared by the protocols that evaluate it), the
 dry run, a smoke run end to end with its leaderboard, resume, and the Ray backend."""
 
+import shutil
 import time
 
 import pytest
@@ -213,6 +214,39 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert (board / "tables" / "table_standard.md").exists()
     assert not (board / "tables" / "table_of_superseded_results.md").exists()
     assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6
+    # the published raw records: the same tables again from them alone, and a resume on a fresh run
+    # folder (no models, as on a new machine) that redoes nothing
+    raw = board / "raw"
+    assert {p: p.stat().st_size for p in (raw / "results").rglob("*.jsonl")} == {
+        raw / p.relative_to(tmp_path / "run"): n for p, n in sizes.items()}
+    assert (raw / "jobs.jsonl").read_text() == (tmp_path / "run" / "jobs.jsonl").read_text()
+    assert "`raw/`: the raw results" in (board / "README.md").read_text()
+    again = tmp_path / "again"
+    assert main([*args[:-2], "--out", str(raw), "--leaderboard", str(again), "--tables-only"]) == 0
+    for table in ("tables/table_standard.csv", "ablations/table_standard.csv"):
+        assert (again / table).read_text() == (board / table).read_text()
+    assert (again / "raw" / "jobs.jsonl").read_text() == (raw / "jobs.jsonl").read_text()
+    # rebuilt in place, from its own raw records, which stay
+    assert main([*args[:-2], "--out", str(raw), "--leaderboard", str(board), "--tables-only"]) == 0
+    assert {p: p.stat().st_size for p in (raw / "results").rglob("*.jsonl")} == {
+        raw / p.relative_to(tmp_path / "run"): n for p, n in sizes.items()}
+    fresh = tmp_path / "fresh"
+    shutil.copytree(raw, fresh)
+    assert main([*args[:-2], "--out", str(fresh)]) == 0
+    assert not list(fresh.rglob("model"))  # every job was finished: nothing trained
+    assert {p: p.stat().st_size for p in (fresh / "results").rglob("*.jsonl")} == {
+        fresh / p.relative_to(tmp_path / "run"): n for p, n in sizes.items()}
+
+
+def test_the_datasets_are_collected_once_before_any_job_starts(monkeypatch, tmp_path):
+    import mtsafe_bench.reproduce as module
+
+    calls = []
+    monkeypatch.setattr(module, "collect_datasets", lambda preset, root, workers: calls.append(("collect", preset)))
+    monkeypatch.setattr(module, "run_job", lambda job, preset, root: calls.append(("job", job.label))
+                        or {"job": job.label, "results": [], "seconds": 0.0})
+    reproduce("smoke", tmp_path, workers=1, experiments=["tables"], agents=["mtcdt", "cmtdd"])
+    assert calls == [("collect", "smoke"), ("job", "mtcdt s0"), ("job", "cmtdd s0")]
 
 
 def test_ray_backend_runs_the_same_jobs(nine_tasks, tmp_path, monkeypatch):
