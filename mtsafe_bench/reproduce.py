@@ -463,7 +463,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "",
         *[f"- `{path}`" for path in sorted(files)],
         f"- `{RAW_FOLDER}/`: the raw results all of these are built from, {len(records)} records of "
-        f"{len({(r['protocol'], r['agent']) for r in records})} result files, with the job log and the heartbeats "
+        f"{len(list((Path(root) / 'results').rglob('*.jsonl')))} results files, with the job log and the heartbeats "
         f"(`mtsafe-bench reproduce --preset {preset} --out {RAW_FOLDER} --leaderboard <another folder> --tables-only` "
         "builds the same folder again; a run resumes from a copy of it, docs/protocols.md)",
         "",
