@@ -194,24 +194,24 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
 
 
 # Seconds per training step with one torch thread while a second job runs on the other core, from
-# the version-5 `cpu` run (docs/performance.md; CMTDiff scaled from CDCP by their benchmark ratio);
-# an estimate for --dry-run, never a result.
+# the `cpu` runs (docs/performance.md; CMTDiff scaled from CDCP by their benchmark ratio; CMTDD and
+# MTCDT from the run of 2026-12-15 evening); an estimate for --dry-run, never a result.
 STEP_SECONDS: dict[str, dict[str, float]] = {
     "CDCPAgent": {"cpu": 0.15, "tiny": 0.01, "paper": 1.0},
     "CMTDiffAgent": {"cpu": 0.11, "tiny": 0.01, "paper": 1.0},
-    "CMTDDAgent": {"cpu": 0.09, "tiny": 0.01, "paper": 1.0},
+    "CMTDDAgent": {"cpu": 0.125, "tiny": 0.01, "paper": 1.0},
     "MTCPQAgent": {"cpu": 0.085, "tiny": 0.01, "paper": 0.3},
     "MTCOptiDICEAgent": {"cpu": 0.02, "tiny": 0.005, "paper": 0.1},
-    "MTCDTAgent": {"cpu": 0.12, "tiny": 0.01, "paper": 1.0},
+    "MTCDTAgent": {"cpu": 0.14, "tiny": 0.01, "paper": 1.0},
 }
 DEFAULT_STEP_SECONDS = 0.05
-# Measured in the version-5 `cpu` run (two jobs at once, one thread each): the final models' episodes
-# average 450-690 steps (many run to the 1000-step limit), and an environment step costs about
-# 0.025 s of one core with a cheap agent (MTCOptiDICE: 40 000 steps of evaluation in 23 min), 0.042-
-# 0.054 s with CDCP acting for every slot of a batch until its longest episode ends; finished slots
-# are now dropped (`Agent.SLOT_STATE`), which takes the planners' share down to about half.
-EPISODE_STEPS = 500
-EVAL_STEP_SECONDS = 0.03
+# Measured in the `cpu` run of 2026-12-15 evening (two jobs at once, one thread each, finished slots
+# dropped): a seed-0 table job's 81 evaluation episodes (curves, Tables I-II, Table III less its
+# shared threshold-25 ones) averaged 371 (CDCP), 519 (MTCDT) and 529 (MTCOptiDICE) steps, at
+# 0.014-0.021 s of one core per environment step: 7-8 s per episode. Early snapshots' short
+# episodes are in those means; a broken model's are shorter still (CMTDD 152 steps, MTCPQ 4).
+EPISODE_STEPS = 400
+EVAL_STEP_SECONDS = 0.02
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
