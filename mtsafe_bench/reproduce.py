@@ -390,7 +390,7 @@ def publish_raw_records(root: Path, out: Path) -> list[Path]:
     (`reproduce --out <out>/raw --tables-only`), and a run on a fresh machine resumes from it (copy
     it into the run folder): every finished job and episode is kept, only a job stopped part-way
     trains again, its checkpoints being left behind."""
-    import os
+    from mtsafe_bench.datasets.store import atomic_write
 
     target = Path(out) / RAW_FOLDER
     if Path(root).resolve() == target.resolve():
@@ -400,10 +400,7 @@ def publish_raw_records(root: Path, out: Path) -> list[Path]:
     copied = []
     for source in (s for s in sources if s.exists()):
         destination = target / source.relative_to(root)
-        destination.parent.mkdir(parents=True, exist_ok=True)
-        partial = destination.with_name(destination.name + ".partial")
-        shutil.copyfile(source, partial)
-        os.replace(partial, destination)  # a reader never sees half a file
+        atomic_write(destination, lambda handle, source=source: handle.write(source.read_bytes()))
         copied.append(destination)
     return copied
 
