@@ -100,6 +100,8 @@ def _ablation(name: str, rule: Callable[[dict, dict], bool]) -> Callable[[Result
 
 
 def _p_beta(r: Results) -> Verdict:
+    """The paper's curve is not monotone (reward peaks, then falls; cost levels off), so only its
+    ends are compared: p_beta 0.8 (plain CDCP) against 0.2. The evidence lists all four points."""
     labels = {0.2: "cdcp[keep_conditions=0.2]", 0.4: "cdcp[keep_conditions=0.4]",
               0.6: "cdcp[keep_conditions=0.6]", 0.8: "cdcp"}
     rows = {p: r.row("p_beta", label) for p, label in labels.items()}
@@ -133,7 +135,8 @@ CLAIMS: tuple[Claim, ...] = (
                     and ab["cost_mean"] > full["cost_mean"])),
     Claim("ablations", "Without gradient loss synchronization the final reward is lower",
           _ablation("cdcp-nogradsync", lambda full, ab: ab["reward_mean"] < full["reward_mean"])),
-    Claim("p_beta", "A larger p_beta (0.2 to 0.8) raises the reward and lowers the cost", _p_beta),
+    Claim("p_beta", "From p_beta 0.2 to 0.8 the reward rises and the cost falls (in between the paper's reward "
+          "rises, then falls past a point, and its cost levels off; we compare the two ends)", _p_beta),
 )
 
 

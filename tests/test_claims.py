@@ -77,3 +77,13 @@ def test_the_cost_ablation_must_exceed_the_threshold(nocost_cost, held):
     records = _records("standard", "cdcp", 100.0, 20.0) + _records("standard", "cdcp-nocost", 150.0, nocost_cost)
     results = Results(experiment_summaries({"ablations": records}))
     assert _verdict(results, "Without the cost condition")[0] == held
+
+
+@pytest.mark.parametrize("reward_08, cost_08, held", [(130.0, 20.0, True), (130.0, 35.0, False), (90.0, 20.0, False)])
+def test_the_p_beta_claim_compares_its_two_ends(reward_08, cost_08, held):
+    points = {"cdcp[keep_conditions=0.2]": (100.0, 30.0), "cdcp[keep_conditions=0.4]": (60.0, 40.0),
+              "cdcp[keep_conditions=0.6]": (140.0, 10.0), "cdcp": (reward_08, cost_08)}
+    records = [r for agent, (reward, cost) in points.items() for r in _records("standard", agent, reward, cost)]
+    verdict, text = _verdict(Results(experiment_summaries({"p_beta": records})), "From p_beta 0.2 to 0.8")
+    assert verdict == held  # the dip at 0.4 and the peak at 0.6 do not decide it
+    assert text.startswith("reward / cost at p_beta 0.2, 0.4, 0.6, 0.8: 100.5 / 30.0; 60.5 / 40.0; 140.5 / 10.0")
