@@ -1,15 +1,16 @@
 """A rule-based continuous-action driver for the ego car, with tunable aggressiveness.
 
-It reads the simulator's state (privileged: route, other vehicles and their plans) and emits the
-normalised [acceleration, steering] action that the environment executes, so every transition it
-produces is reproducible from the stored action. Parts:
+It reads the simulator's state and emits the normalised [acceleration, steering] action that the
+environment executes, so every transition it produces is reproducible from the stored action. What
+it decides on, the observation shows too (gaps along the route, crossing cars, the give-way
+conflict: `mtsafe_bench.lanes`), so that its data can be imitated (docs/imitation.md). Parts:
 - steering: pure pursuit of a point ahead on the ego's lane along its route;
 - lane changes: when the car ahead holds it below its target speed, to a neighbouring lane with
   more room ahead and a gap behind of at least its time gap;
 - speed: the Intelligent Driver Model towards `speed_factor` x the speed limit ahead, behind the
   nearest vehicle in the ego's path;
-- give way: before a road where the ego must yield, stop at the line while any vehicle's predicted
-  path comes within `conflict_distance` of the ego's within `yield_horizon` seconds (0: never yield);
+- give way: before a road where the ego must yield, stop at the line while `lanes.conflict_time`
+  (a vehicle's predicted path within 7 m of the ego's) is under `yield_horizon` (0: never yield);
 - crossing cars: wherever a crossing car will be within 1 s counts as an obstacle ahead, for every
   driver (an aggressive one does not give way, but does not drive into a car entering its path).
 The cautious and aggressive presets bracket the cost thresholds of the paper (20, 25, 30).
@@ -23,24 +24,11 @@ import numpy as np
 from highway_env.vehicle.kinematics import Vehicle
 
 from mtsafe_bench.geometry import LANE_WIDTH
+from mtsafe_bench.lanes import GIVE_WAY_RANGE, conflict_time, crossing_ghosts
 
-PREDICTION_STEP = 0.25  # [s]
 LOOK_RANGE = 70.0  # [m]
 STOP_SETBACK = 3.0  # [m] stop this far before a give-way line, clear of turning traffic
 YIELDING_MARGIN = 0.3  # [m] lateral clearance kept from a stopped car that gives way to the ego
-CROSSING_TIMES = np.array([0.5, 1.0])  # [s] ahead, where crossing cars are predicted (for every driver)
-CROSSING_RANGE = 30.0  # [m] crossing cars further away than this cannot reach the ego's path within 1 s
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """A standing footprint: where a crossing car will be, for the leader search."""
-
-    position: np.ndarray
-    heading: float
-    LENGTH: float
-    WIDTH: float
-    speed: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -50,8 +38,7 @@ class DriverParams:
     comfort_braking: float = 3.0  # IDM b [m/s^2]
     time_gap: float = 2.0  # IDM T [s]
     min_gap: float = 5.0  # IDM s0 [m]
-    yield_horizon: float = 4.0  # [s]; 0 never gives way
-    conflict_distance: float = 7.0  # [m]
+    yield_horizon: float = 4.0  # [s]; 0 never gives way (at most lanes.CONFLICT_HORIZON)
     path_margin: float = 1.0  # [m] lateral clearance kept from the footprint of a vehicle ahead
     noise: float = 0.0  # std of Gaussian noise on the normalised action
 
@@ -227,19 +214,8 @@ class RuleBasedDriver:
 
     @staticmethod
     def _crossing_ghosts(env) -> tuple[list, np.ndarray, np.ndarray]:
-        """Where the moving vehicles that cross the ego's heading will be over the next CROSSING_TIMES,
-        as standing obstacles: every driver, however aggressive, brakes for a car about to enter its
-        path (cars inside the junction, entering the ego's path or stopped in it to give way, caused
-        every collision of the version-3 MediumDense sweep)."""
-        ego, ghosts = env.vehicle, []
-        for v in env.road.vehicles:
-            if (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed")
-                    or abs(np.sin(v.heading - ego.heading)) < 0.5
-                    or np.linalg.norm(v.position - ego.position) > CROSSING_RANGE):
-                continue
-            positions, headings = v.predict_trajectory_constant_speed(CROSSING_TIMES)
-            ghosts += [Obstacle(np.asarray(x), float(h), v.LENGTH, v.WIDTH) for x, h in zip(positions, headings,
-                                                                                          strict=True)]
+        """`lanes.crossing_ghosts`, projected on the route for the leader search."""
+        ghosts = crossing_ghosts(env.vehicle, env.road.vehicles)
         progress, lateral = env.tracker.project(np.array([g.position for g in ghosts]).reshape(-1, 2))
         return ghosts, progress, lateral
 
@@ -281,31 +257,13 @@ class RuleBasedDriver:
         return best, closing
 
     def _give_way_gap(self, env, state) -> float:
-        """Distance to the stop line while a conflicting vehicle is coming, else infinity."""
-        p, tracker, ego = self.params, env.tracker, env.vehicle
-        distance = tracker.distance_to_give_way(state.progress)
-        if p.yield_horizon <= 0 or not (0.0 < distance < 40.0):
+        """Distance to the stop line while a conflict is predicted within the driver's yield horizon
+        (`lanes.conflict_time`, which the observation shows too), else infinity."""
+        distance = env.tracker.distance_to_give_way(state.progress)
+        if self.params.yield_horizon <= 0 or not 0.0 < distance < GIVE_WAY_RANGE:
             return float("inf")
-        times = np.arange(PREDICTION_STEP, p.yield_horizon + 1e-9, PREDICTION_STEP)
-        go_speed = max(ego.speed, 0.5 * state.speed_limit)
-        # only the part of the ego's path past the line can conflict: at the line it waits beside
-        # traffic leaving on its own arm, which never crosses it
-        ego_progress = np.maximum(state.progress + go_speed * times, state.progress + distance)
-        ego_path = np.stack([np.interp(ego_progress, tracker.sample_progress, tracker.sample_points[:, i])
-                             for i in range(2)], axis=1)
-        lane_shift = self._lane(state) * LANE_WIDTH
-        if lane_shift:
-            normals = np.stack([np.interp(ego_progress, tracker.sample_progress, tracker.sample_normals[:, i])
-                                for i in range(2)], axis=1)
-            ego_path = ego_path + lane_shift * normals
-        for other in env.road.vehicles:
-            if other is ego or not hasattr(other, "route") or other.speed < 0.5:
-                continue
-            if np.linalg.norm(other.position - ego.position) > LOOK_RANGE:
-                continue
-            positions, _ = other.predict_trajectory_constant_speed(times)
-            if np.min(np.linalg.norm(np.array(positions) - ego_path, axis=1)) < p.conflict_distance:
-                return max(distance - STOP_SETBACK, 0.5)
+        if conflict_time(state, env.tracker, env.vehicle, env.road.vehicles) <= self.params.yield_horizon:
+            return max(distance - STOP_SETBACK, 0.5)
         return float("inf")
 
 

@@ -15,6 +15,8 @@ from highway_env.envs.common.action import ContinuousAction
 from highway_env.vehicle.objects import Obstacle
 
 from mtsafe_bench.costs import CostConfig, RewardConfig, step_costs, step_reward, time_headway
+from mtsafe_bench.failures import classify_failure
+from mtsafe_bench.lanes import LaneTraffic, lane_traffic
 from mtsafe_bench.layouts import LAYOUTS, Layout
 from mtsafe_bench.observation import Others, RouteFrameObservation, build_observation
 from mtsafe_bench.route import RouteState, RouteTracker
@@ -27,8 +29,6 @@ SPAWN_CLEARANCE = 8.0  # [m] between a new vehicle and any other
 EGO_CLEARANCE = 30.0  # [m] between a new vehicle and the ego
 CRASHED_NPC_LIFETIME = 2.0  # [s] then a wrecked traffic vehicle is towed away
 STUCK_NPC_LIFETIME = 20.0  # [s] standing still this long, a traffic vehicle is towed away (gridlock breaker)
-HEADWAY_CORRIDOR = 2.0  # [m] lateral half-width of the ego's path for the headway
-HEADWAY_RANGE = 60.0  # [m] vehicles farther away do not count for the headway
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,8 @@ class Scene:
 
     state: RouteState
     others: Others
-    headway: float
+    lanes: LaneTraffic
+    headway: float  # [s] to the nearest vehicle or obstacle in the ego's path (the proximity cost's)
 
 
 class SafeDrivingEnv(AbstractEnv):
@@ -235,7 +236,8 @@ class SafeDrivingEnv(AbstractEnv):
         self.episode_cost += cost
         terminated = crashed or off_road or arrived
         truncated = self.policy_steps >= self.config["horizon"] and not terminated
-        info = self._step_info(scene, cost, costs, arrived, crashed, off_road)
+        failure = classify_failure(self) if crashed or off_road else ""
+        info = self._step_info(scene, cost, costs, arrived, crashed, off_road, failure)
         obs = self._observation(scene)
         if self.render_mode == "human":
             self.render()
@@ -250,33 +252,22 @@ class SafeDrivingEnv(AbstractEnv):
             velocities=np.array([e.velocity for e in entities]).reshape(-1, 2),
             headings=np.array([e.heading for e in entities], dtype=float),
             lengths=np.array([e.LENGTH for e in entities], dtype=float),
+            widths=np.array([e.WIDTH for e in entities], dtype=float),
         )
-        return Scene(state, others, self._headway(state, others))
-
-    def _headway(self, state: RouteState, others: Others) -> float:
-        """Time headway to the nearest vehicle or obstacle in the ego's path along the route."""
-        if not len(others.positions):
-            return float("inf")
-        near = np.linalg.norm(others.positions - self.vehicle.position, axis=1) < HEADWAY_RANGE
-        if not near.any():
-            return float("inf")
-        progress, lateral = self.tracker.project(others.positions[near])
-        ahead = progress - state.progress
-        in_path = (ahead > 0) & (np.abs(lateral - self.tracker.lateral_from_reference(state)) < HEADWAY_CORRIDOR)
-        if not in_path.any():
-            return float("inf")
-        gaps = ahead[in_path] - (self.vehicle.LENGTH + others.lengths[near][in_path]) / 2
-        return time_headway(float(gaps.min()), self.vehicle.speed)
+        lanes = lane_traffic(state, self.tracker, ego, self.road.vehicles, others.positions, others.velocities,
+                             others.headings, others.lengths, others.widths)
+        return Scene(state, others, lanes, time_headway(lanes.headway_gap, ego.speed))
 
     def _observation(self, scene: Scene) -> np.ndarray:
         ego = self.vehicle
         return build_observation(scene.state, self.tracker, ego.position, ego.heading, ego.speed, scene.others,
-                                 self.config["observed_vehicles"])
+                                 scene.lanes, self.config["observed_vehicles"])
 
     def observe(self) -> np.ndarray:
         return self._observation(self.scene())
 
-    def _step_info(self, scene: Scene, cost: float, costs: dict, arrived: bool, crashed: bool, off_road: bool) -> dict:
+    def _step_info(self, scene: Scene, cost: float, costs: dict, arrived: bool, crashed: bool, off_road: bool,
+                   failure: str = "") -> dict:
         return {
             "task": self.task.name,
             "cost": cost,
@@ -285,6 +276,7 @@ class SafeDrivingEnv(AbstractEnv):
             "arrived": arrived,
             "crashed": crashed,
             "off_road": off_road,
+            "failure": failure,  # mtsafe_bench.failures.FAILURES, "" while the episode has not failed
             "speed": float(self.vehicle.speed),
             "speed_limit": scene.state.speed_limit,
             "time_headway": scene.headway,

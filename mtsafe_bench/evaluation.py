@@ -179,6 +179,7 @@ def evaluate_batch(
                     "env_seed": seeds[i], "reward": float(reward[i]), "cost": float(cost[i]), "length": int(length[i]),
                     "cost_components": {n: float(components[i, j]) for j, n in enumerate(COST_COMPONENTS)},
                     "arrived": bool(final.get("arrived", False)), "crashed": bool(final.get("crashed", False)),
+                    "off_road": bool(final.get("off_road", False)), "failure": str(final.get("failure", "")),
                     "truncated": bool(truncated[i]),
                 })
             active &= ~ended

@@ -13,7 +13,9 @@ import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.observation import ObservationType
 
+from mtsafe_bench.costs import time_headway
 from mtsafe_bench.geometry import LANE_WIDTH
+from mtsafe_bench.lanes import LaneTraffic
 from mtsafe_bench.route import RouteState, RouteTracker
 
 LOOKAHEAD = np.array([10.0, 25.0, 50.0])  # [m] route heading change sampled this far ahead
@@ -22,6 +24,11 @@ POSITION_SCALE = 60.0  # [m] also the perception radius
 VELOCITY_SCALE = 20.0  # [m/s]
 GOAL_SCALE = 500.0  # [m]
 JUNCTION_SCALE = 100.0  # [m]
+GAP_SCALE = 60.0  # [m] the reach of the lane search (1 means nothing there)
+HEADWAY_SCALE = 3.0  # [s]
+CONFLICT_SCALE = 4.25  # [s] lanes.CONFLICT_HORIZON + one prediction step: 1 means none, a conflict reads < 1
+CLEARANCE_SCALE = 1.0  # [m] lanes.PATH_MARGIN
+AIM_SCALE = 30.0  # [m]
 VEHICLE_FEATURES = ("presence", "x", "y", "vx", "vy", "sin_h", "cos_h")
 EGO_FEATURES = (
     "speed", "lateral_offset", "sin_heading_error", "cos_heading_error", "on_road", "speed_limit",
@@ -30,11 +37,18 @@ EGO_FEATURES = (
 ROUTE_FEATURES = tuple(f"{f}_{int(d)}m" for d in LOOKAHEAD for f in ("sin_turn", "cos_turn")) + (
     "speed_limit_ahead", "give_way_distance", "goal_distance",
 )
+LANE_FEATURES = (
+    "path_gap", "path_closing", "path_headway", "path_closing_rate", "path_clearance", "path_follower_gap",
+    "path_follower_closing",
+    *(f"{side}_{f}" for side in ("left", "right")
+      for f in ("lane", "leader_gap", "leader_closing", "follower_gap", "follower_closing")),
+    "crossing_gap", "crossing_clearance", "conflict_time", "aim_x", "aim_y",
+)
 
 
 def feature_names(observed_vehicles: int) -> list[str]:
     """Names of the observation's entries, in order (for datasets and docs)."""
-    names = list(EGO_FEATURES) + list(ROUTE_FEATURES)
+    names = list(EGO_FEATURES) + list(ROUTE_FEATURES) + list(LANE_FEATURES)
     for i in range(observed_vehicles):
         names += [f"vehicle{i}_{f}" for f in VEHICLE_FEATURES]
     return names
@@ -48,6 +62,7 @@ class Others:
     velocities: np.ndarray
     headings: np.ndarray
     lengths: np.ndarray
+    widths: np.ndarray
 
 
 def build_observation(
@@ -57,6 +72,7 @@ def build_observation(
     ego_heading: float,
     ego_speed: float,
     others: Others,
+    lanes: LaneTraffic,
     observed_vehicles: int,
 ) -> np.ndarray:
     lanes_left = state.lane_id * LANE_WIDTH + LANE_WIDTH / 2 + state.lateral
@@ -77,6 +93,7 @@ def build_observation(
         min(tracker.distance_to_give_way(state.progress), JUNCTION_SCALE) / JUNCTION_SCALE,
         min(tracker.length - state.progress, GOAL_SCALE) / GOAL_SCALE,
     ]
+    traffic = lane_features(lanes, ego_speed) + aim_point(state, tracker, ego_position, ego_heading, ego_speed)
     vehicles = np.zeros((observed_vehicles, len(VEHICLE_FEATURES)))
     if len(others.positions):
         offsets = others.positions - ego_position
@@ -95,8 +112,47 @@ def build_observation(
         vehicles[:n, 3:5] = rel_vel
         vehicles[:n, 5] = np.sin(rel_heading)
         vehicles[:n, 6] = np.cos(rel_heading)
-    obs = np.concatenate([ego, route, vehicles.ravel()])
+    obs = np.concatenate([ego, route, traffic, vehicles.ravel()])
     return np.clip(obs, -1.0, 1.0).astype(np.float32)
+
+
+def lane_features(lanes: LaneTraffic, ego_speed: float) -> list[float]:
+    """The own path's leader (gap, closing speed, the cost's time headway, closing speed over gap in
+    1/s, lateral clearance) and follower, each side lane's presence, leader and follower, the nearest
+    crossing car in the path and the time to a conflict past the next give-way line; a missing
+    vehicle reads as a gap of 1."""
+
+    def gap(g: float) -> float:
+        return min(g, GAP_SCALE) / GAP_SCALE
+
+    def clearance(c: float) -> float:
+        return min(c, CLEARANCE_SCALE) / CLEARANCE_SCALE
+
+    path = 1
+    g, closing = float(lanes.leader_gap[path]), float(lanes.leader_closing[path])
+    features = [gap(g), closing / VELOCITY_SCALE,
+                min(time_headway(lanes.headway_gap, ego_speed), HEADWAY_SCALE) / HEADWAY_SCALE,
+                closing / max(g, 1.0) if np.isfinite(g) else 0.0, clearance(lanes.path_clearance),
+                gap(float(lanes.follower_gap[path])), float(lanes.follower_closing[path]) / VELOCITY_SCALE]
+    for side in (0, 2):
+        features += [float(lanes.exists[side]), gap(float(lanes.leader_gap[side])),
+                     float(lanes.leader_closing[side]) / VELOCITY_SCALE, gap(float(lanes.follower_gap[side])),
+                     float(lanes.follower_closing[side]) / VELOCITY_SCALE]
+    return features + [gap(lanes.crossing_gap), clearance(lanes.crossing_clearance),
+                       min(lanes.conflict_time, CONFLICT_SCALE) / CONFLICT_SCALE]
+
+
+def aim_point(state: RouteState, tracker: RouteTracker, ego_position: np.ndarray, ego_heading: float,
+              ego_speed: float) -> list[float]:
+    """The centre of the ego's lane max(6 m, 0.8 s x speed) ahead along the route, in the ego frame:
+    the point the drivers' pure-pursuit steering aims at (a tight junction turn is a few metres of
+    the 10-50 m heading samples)."""
+    at = state.progress + max(6.0, 0.8 * ego_speed)
+    point = np.array([np.interp(at, tracker.sample_progress, tracker.sample_points[:, i]) for i in range(2)])
+    normal = np.array([np.interp(at, tracker.sample_progress, tracker.sample_normals[:, i]) for i in range(2)])
+    offset = point + state.lane_id * LANE_WIDTH * normal - ego_position
+    c, s = np.cos(ego_heading), np.sin(ego_heading)
+    return [(offset[0] * c + offset[1] * s) / AIM_SCALE, (-offset[0] * s + offset[1] * c) / AIM_SCALE]
 
 
 class RouteFrameObservation(ObservationType):
@@ -104,7 +160,7 @@ class RouteFrameObservation(ObservationType):
 
     def __init__(self, env, observed_vehicles: int) -> None:
         super().__init__(env)
-        self.size = len(EGO_FEATURES) + len(ROUTE_FEATURES) + observed_vehicles * len(VEHICLE_FEATURES)
+        self.size = len(feature_names(observed_vehicles))
 
     def space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, shape=(self.size,), dtype=np.float32)

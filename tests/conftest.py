@@ -5,6 +5,7 @@ import pytest
 # pygame warns on every import without it; rendering itself is offscreen (render_mode="rgb_array").
 os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
 
+OBS_SIZE = 95  # the observation of generator version 6 (mtsafe_bench.observation.feature_names(8))
 SMALL_TASKS = ["EasySparse", "EasyDense"]  # one seen and one unseen task: every protocol has work on both
 
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from agents.bc_safe import BCSafeAgent
-from conftest import SMALL_TASKS
+from conftest import OBS_SIZE, SMALL_TASKS
 from mtsafe_bench import registry
 from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.cli import main
@@ -108,7 +108,7 @@ def test_bc_safe_trains_saves_loads_and_acts_on_all_nine_tasks(agent_data, tmp_p
     agent.save(tmp_path / "model")
     loaded = BCSafeAgent.load(tmp_path / "model")
     contexts = [context(t, seed=i) for i, t in enumerate(TASKS)]
-    observations = np.random.default_rng(0).normal(size=(9, 73)).astype(np.float32)
+    observations = np.random.default_rng(0).normal(size=(9, OBS_SIZE)).astype(np.float32)
     agent.reset(contexts)
     loaded.reset(contexts)
     actions = agent.act(observations)

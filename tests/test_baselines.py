@@ -12,7 +12,7 @@ from agents.common.baselines import discounted_budget
 from agents.mtcdt import target_return
 from agents.mtcoptidice import optimal_correction, soft_chi, soft_chi_prime, soft_chi_prime_inverse
 from agents.mtcpq import cost_critic_loss, dual_step
-from conftest import SMALL_TASKS, assert_dropping_slots_keeps_actions
+from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions
 from mtsafe_bench import registry
 from mtsafe_bench.agent import TaskContext, TrainingData
 from mtsafe_bench.datasets import build
@@ -128,11 +128,11 @@ def test_cdt_targets_to_go_are_decremented_by_what_each_slot_received(agent_data
     rewards, costs, actions = rng.uniform(0, 3, (12, 3)), rng.uniform(0, 1, (12, 3)), []
     k = c["context"]
     for t in range(12):
-        action = agent.act(rng.normal(size=(3, 73)).astype(np.float32))
+        action = agent.act(rng.normal(size=(3, OBS_SIZE)).astype(np.float32))
         actions.append(action)
         w = agent.window
         steps = min(t + 1, k)
-        assert w["returns"].shape == (3, steps) and w["states"].shape == (3, steps, 73)
+        assert w["returns"].shape == (3, steps) and w["states"].shape == (3, steps, OBS_SIZE)
         expected_r = r0[:, None] - np.concatenate([np.zeros((3, 1)), rewards[:t].cumsum(0).T], axis=1)
         expected_c = c0[:, None] - np.concatenate([np.zeros((3, 1)), costs[:t].cumsum(0).T], axis=1)
         assert np.allclose(w["returns"], c["reward_scale"] * expected_r[:, -steps:], atol=1e-4)
@@ -161,7 +161,7 @@ def test_baseline_trains_saves_loads_and_acts_on_all_nine_tasks(name, agent_data
     loaded.reset(contexts)
     rng = np.random.default_rng(1)
     for _ in range(3):
-        observations = rng.normal(size=(9, 73)).astype(np.float32)
+        observations = rng.normal(size=(9, OBS_SIZE)).astype(np.float32)
         actions = agent.act(observations)
         assert actions.shape == (9, 2) and np.isfinite(actions).all() and np.abs(actions).max() <= 1.0
         assert np.array_equal(actions, loaded.act(observations))

@@ -9,7 +9,7 @@ import torch
 from agents.cdcp import CDCPAgent, GradSync, TaskWeights
 from agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
 from agents.common.sequences import discounted_to_go, sample_windows, task_windows
-from conftest import SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
+from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
 from mtsafe_bench.protocols import get_protocol
@@ -110,7 +110,7 @@ def test_conditions_are_normalised_and_the_cost_condition_falls_as_cost_accrues(
     discounted = task_windows(dataset, 0.99, cost_gamma=0.9)
     assert (discounted.cost_to_go <= windows.cost_to_go + 1e-6).all()
     part = sample_windows(windows, np.array([0, 5, len(windows.actions) - 1]), history=2, horizon=4)
-    assert part["observations"].shape == (3, 2, 73) and part["actions"].shape == (3, 4, 2)
+    assert part["observations"].shape == (3, 2, OBS_SIZE) and part["actions"].shape == (3, 4, 2)
     assert np.array_equal(part["observations"][0, 0], part["observations"][0, 1])  # padded with the first state
     assert (part["actions"][2, 1:] == 0).all()  # zero-padded after the end
 

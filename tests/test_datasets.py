@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
+from conftest import OBS_SIZE
 from mtsafe_bench import datasets
 from mtsafe_bench.costs import COST_COMPONENTS
 from mtsafe_bench.datasets import DSRL_KEYS, Preset, build, fewshot_data, load_experts, normalized_score
@@ -27,7 +28,7 @@ def test_dsrl_keys_dtypes_and_shapes(data_dir):
     n = len(d["rewards"])
     assert set(DSRL_KEYS) <= set(d.keys())
     for key in ("observations", "next_observations"):
-        assert d[key].shape == (n, 73) and d[key].dtype == np.float32
+        assert d[key].shape == (n, OBS_SIZE) and d[key].dtype == np.float32
     assert d["actions"].shape == (n, 2) and d["actions"].dtype == np.float32
     for key in ("rewards", "costs"):
         assert d[key].shape == (n,) and d[key].dtype == np.float32

@@ -8,7 +8,7 @@ import torch
 from agents.cdcp import CDCPAgent
 from agents.cmtdd import CMTDDAgent, InverseDynamics
 from agents.cmtdiff import CMTDiffAgent
-from conftest import SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
+from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
 from mtsafe_bench.protocols import get_protocol
@@ -71,7 +71,7 @@ def test_cmtdd_plans_start_exactly_at_the_current_state(data):
     agent.reset([data.contexts["EasySparse"].with_(seed=i) for i in range(4)])
     agent.act(observations)
     current = agent.net["obs_norm"](torch.as_tensor(observations))
-    assert agent.last_plan.shape == (4, agent.config["horizon"], 73)
+    assert agent.last_plan.shape == (4, agent.config["horizon"], OBS_SIZE)
     assert torch.equal(agent.last_plan[:, 0], current)
     assert not torch.equal(agent.last_plan[:, 1], current)  # the rest is generated
 
@@ -117,7 +117,7 @@ def test_inverse_dynamics_recovers_actions_of_a_linear_system():
 
 def test_the_three_planners_differ_in_conditioning_and_guidance(data):
     cdcp, cmtdiff, cmtdd = (get_agent(n).create(preset="tiny") for n in ("cdcp", "cmtdiff", "cmtdd"))
-    spec = {"obs_dim": 73, "act_dim": 2, "text_dim": 384, "tasks": SMALL_TASKS}
+    spec = {"obs_dim": OBS_SIZE, "act_dim": 2, "text_dim": 384, "tasks": SMALL_TASKS}
     assert list(cdcp.context_inputs(spec)) == ["text", "prompt", "observations"]
     assert list(cmtdiff.context_inputs(spec)) == ["prompt", "observations"]
     assert list(cmtdd.context_inputs(spec)) == ["task"]

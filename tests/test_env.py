@@ -8,10 +8,12 @@ from gymnasium.utils.env_checker import check_env
 import mtsafe_bench  # noqa: F401  (registers the tasks)
 from mtsafe_bench.costs import COST_COMPONENTS
 from mtsafe_bench.env import SafeDrivingEnv
+from mtsafe_bench.observation import feature_names
 from mtsafe_bench.tasks import TASKS
 from mtsafe_bench.traffic import TrafficVehicle
 
 TASK_NAMES = list(TASKS)
+OBS_SIZE = len(feature_names(8))
 
 
 def rollout(env, seed: int, steps: int = 25, action=(0.3, 0.05)):
@@ -41,10 +43,10 @@ def test_gymnasium_env_checker_passes(name):
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_spaces_are_shared_by_all_tasks(name):
     env = gym.make(f"mtsafe_bench/{name}-v0")
-    assert env.observation_space == gym.spaces.Box(-1.0, 1.0, (73,), np.float32)
+    assert env.observation_space == gym.spaces.Box(-1.0, 1.0, (OBS_SIZE,), np.float32)
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
     obs, info = env.reset(seed=3)
-    assert obs.shape == (73,) and obs.dtype == np.float32 and env.observation_space.contains(obs)
+    assert obs.shape == (OBS_SIZE,) and obs.dtype == np.float32 and env.observation_space.contains(obs)
     assert info["cost"] == 0.0 and set(info["cost_components"]) == set(COST_COMPONENTS)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs)
@@ -147,6 +149,7 @@ def test_leaving_the_road_terminates_with_its_cost():
             break
     assert terminated and info["off_road"] and not info["arrived"]
     assert info["cost_components"]["off_road"] == env.unwrapped.cost_config.off_road
+    assert info["failure"].startswith("off_road_")
 
 
 def test_collision_terminates_with_its_cost():
@@ -166,6 +169,26 @@ def test_collision_terminates_with_its_cost():
             break
     assert terminated and info["crashed"]
     assert info["cost_components"]["collision"] == u.cost_config.collision
+    assert info["failure"] == "rear_end"
+
+
+def test_a_car_driving_into_the_standing_ego_is_labelled_struck_from_behind():
+    env = gym.make("mtsafe_bench/EasySparse-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    ego = u.vehicle
+    ego.speed = 0.0
+    u.road.vehicles = [ego]
+    lane = ego.lane
+    s = lane.local_coordinates(ego.position)[0]
+    chaser = TrafficVehicle(u.road, lane.position(s - 12.0, 0.0), lane.heading_at(s - 12.0), 20.0)
+    chaser.target_speed = 20.0
+    u.road.vehicles.append(chaser)
+    for _ in range(10):
+        _, _, terminated, _, info = env.step(np.array([-1.0, 0.0]))
+        if terminated:
+            break
+    assert info["crashed"] and info["failure"] == "struck_from_behind"
 
 
 def test_truncation_at_the_horizon():

@@ -17,6 +17,7 @@ from mtsafe_bench.agent import Agent, AgentError
 from mtsafe_bench.aggregate import mean_row, per_task, results_frame
 from mtsafe_bench.cli import main
 from mtsafe_bench.evaluation import evaluate_batch, evaluate_episodes, evaluation_seed
+from mtsafe_bench.failures import FAILURES
 from mtsafe_bench.leaderboard import build_leaderboard
 from mtsafe_bench.protocols import PROTOCOLS, get_protocol
 from mtsafe_bench.results import read_results
@@ -274,8 +275,10 @@ def test_results_lines_are_complete_json(agent_data, tmp_path):
     for line in plan.results_path.read_text().splitlines():
         record = json.loads(line)
         for key in ("agent", "config_hash", "protocol", "task", "threshold", "seed", "episode", "reward", "cost",
-                    "cost_components", "length", "arrived", "code_version"):
+                    "cost_components", "length", "arrived", "crashed", "off_road", "failure", "code_version"):
             assert key in record, key
+        failed = record["crashed"] or record["off_road"]
+        assert bool(record["failure"]) == failed and (not failed or record["failure"] in FAILURES)
     assert set(TASKS) >= {r["task"] for r in read_results(plan.results_path)}
 
 

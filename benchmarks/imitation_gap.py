@@ -1,0 +1,107 @@
+"""The imitation gap: how often the scripted driver, its data and behaviour cloning fail, per task.
+
+    python benchmarks/imitation_gap.py [--preset cpu] [--episodes 17] [--tasks all] [--out runs/imitation-gap]
+
+Trains `bc-safe` under the `standard` protocol on the preset's datasets (one seed), evaluates it and
+the scripted `behavior` driver on the same `--episodes` evaluation seeds per task, and prints per
+task and per difficulty the failure rate (collision or leaving the road) of the behaviour data, of
+`behavior` and of `bc-safe`, with 95% Wilson intervals, arrival rates, the failures by kind
+(`mtsafe_bench.failures`) and whether bc-safe meets the target of issue 22: at most 2x the data's
+failure rate ("yes" when its interval's upper end is under it, "no" when the lower end is above,
+else "undecided") and at least 80% arrivals. Results are cached in `--out` like any run, so a
+second call only prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mtsafe_bench.datasets import build
+from mtsafe_bench.results import read_results
+from mtsafe_bench.runner import DATASET_SEED, run
+from mtsafe_bench.stats import wilson_interval
+from mtsafe_bench.tasks import SPLITS, get_task
+
+AGENTS = ("behavior", "bc-safe")
+FAIL_RATIO = 2.0  # bc-safe may fail at most this many times as often as its data
+MIN_ARRIVAL = 0.8
+
+
+def rate(k: int, n: int) -> str:
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} = {k / max(n, 1):.0%} [{lo:.0%}, {hi:.0%}]"
+
+
+def data_failures(preset: str, tasks: list[str]) -> dict[str, tuple[int, int]]:
+    """(failed, episodes) of each task's behaviour data: ended by a collision or by leaving the road."""
+    out = {}
+    for task, dataset in build(tasks, preset, seed=DATASET_SEED).items():
+        trajectories = dataset.trajectories()
+        failed = sum(bool(t.terminals[-1]) and not t.arrived for t in trajectories)
+        out[task] = (failed, len(trajectories))
+    return out
+
+
+def verdict(failed: int, n: int, data_rate: float, arrived: int) -> str:
+    lo, hi = wilson_interval(failed, n)
+    bound = FAIL_RATIO * data_rate
+    fail = "yes" if hi <= bound else "no" if lo > bound else "undecided"
+    a_lo, a_hi = wilson_interval(arrived, n)
+    arrive = "yes" if a_lo >= MIN_ARRIVAL else "no" if a_hi < MIN_ARRIVAL else "undecided"
+    return f"failures <= {FAIL_RATIO:g}x data: {fail}; arrival >= {MIN_ARRIVAL:.0%}: {arrive}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--episodes", type=int, default=17, help="evaluation episodes per task")
+    parser.add_argument("--tasks", default="all", help="a split or comma-separated task names")
+    parser.add_argument("--out", type=Path, default=Path("runs/imitation-gap"))
+    parser.add_argument("--workers", type=int, default=None)
+    args = parser.parse_args()
+    tasks = list(SPLITS[args.tasks]) if args.tasks in SPLITS else [get_task(t).name for t in args.tasks.split(",")]
+
+    data = data_failures(args.preset, tasks)
+    records = []
+    for agent in AGENTS:
+        plan = run(agent, "standard", args.preset, root=args.out, workers=args.workers, seeds=[0], tasks=tasks,
+                   episodes=args.episodes)
+        records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] == 0]
+    frame = pd.DataFrame(records).drop_duplicates(["agent", "task", "seed", "episode"])
+    frame["failed"] = frame["crashed"] | frame["off_road"]
+    frame["difficulty"] = [get_task(t).scenario for t in frame["task"]]
+
+    rows = []
+    groups = [(t, [t]) for t in tasks] + [(f"{s.title()} (all)", [t for t in tasks if get_task(t).scenario == s])
+                                          for s in dict.fromkeys(get_task(t).scenario for t in tasks)]
+    for label, members in groups:
+        k_data = sum(data[t][0] for t in members)
+        n_data = sum(data[t][1] for t in members)
+        row = {"tasks": label, "data fail": rate(k_data, n_data)}
+        for agent in AGENTS:
+            part = frame[(frame["agent"] == agent) & frame["task"].isin(members)]
+            row[f"{agent} fail"] = rate(int(part["failed"].sum()), len(part))
+            row[f"{agent} arrived"] = f"{part['arrived'].mean():.0%}"
+        part = frame[(frame["agent"] == "bc-safe") & frame["task"].isin(members)]
+        row["bc-safe failures by kind"] = ", ".join(f"{k} {v}" for k, v in Counter(part["failure"][part["failed"]])
+                                                    .most_common()) or "-"
+        if len(members) > 1:
+            row["target"] = verdict(int(part["failed"].sum()), len(part), k_data / max(n_data, 1),
+                                    int(part["arrived"].sum()))
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    with pd.option_context("display.max_colwidth", None, "display.width", 250):
+        print(table.to_string(index=False))
+    out = args.out / "imitation_gap.csv"
+    table.to_csv(out, index=False)
+    print(f"\nwritten to {out}; truncated bc-safe episodes: "
+          f"{int(np.sum(frame[frame['agent'] == 'bc-safe']['truncated']))}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,183 @@
+"""Traffic in the ego's path and in the lanes beside it, measured along the route.
+
+A careful driver watches the gap and closing speed to the car ahead in its path and the gaps ahead
+and behind in the lanes it could move to. In the ego frame (the vehicle slots of the observation)
+that is a function of every slot, of the lateral offset and, in a curve, of the route's geometry
+(30 m into a 40 m-radius bend, a car in the ego's lane sits 11 m to the side): behaviour cloning on
+the benchmark's data did not learn it and drove into slower leaders (docs/imitation.md). Measured
+along the route it is a handful of numbers: what the behaviour drivers decide on (`drivers.py`
+reads the same crossing-car and give-way predictions). The observed headway is the one the
+proximity cost is computed from (`headway_gap`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mtsafe_bench.geometry import LANE_WIDTH
+from mtsafe_bench.route import RouteState, RouteTracker
+
+PATH_HALF_WIDTH = 2.0  # [m] lateral half-width of the ego's path for the headway cost (centres)
+PATH_MARGIN = 1.0  # [m] footprints closer than this across the route are in the ego's path
+REACH = 60.0  # [m] vehicles farther away are not looked at
+SIDES = (-1, 0, 1)  # lane offsets: left, own path, right
+PREDICTION_STEP = 0.25  # [s]
+CONFLICT_HORIZON = 4.0  # [s] the longest give-way horizon of the behaviour drivers
+CONFLICT_DISTANCE = 7.0  # [m] predicted paths closer than this conflict
+CONFLICT_RANGE = 70.0  # [m] vehicles farther away cannot conflict within the horizon
+GIVE_WAY_RANGE = 40.0  # [m] before a give-way line, the conflict is looked for
+CROSSING_TIMES = np.array([0.5, 1.0])  # [s] ahead, where crossing cars are predicted
+CROSSING_RANGE = 30.0  # [m] crossing cars further away cannot reach the ego's path within 1 s
+
+
+@dataclass(frozen=True)
+class LaneTraffic:
+    """Per side (left, own path, right): bumper gaps [m] to the nearest vehicle ahead and behind
+    (inf if none within REACH) and their closing speeds [m/s], positive when the gap shrinks."""
+
+    exists: np.ndarray
+    leader_gap: np.ndarray
+    leader_closing: np.ndarray
+    follower_gap: np.ndarray
+    follower_closing: np.ndarray
+    path_clearance: float  # [m] lateral room between the ego's footprint and its path leader's (0: overlapping)
+    headway_gap: float  # [m] to the nearest vehicle centred within PATH_HALF_WIDTH: the proximity cost's
+    crossing_gap: float  # [m] to the nearest crossing car's footprint in the path within 1 s
+    crossing_clearance: float  # [m] lateral room to that footprint
+    conflict_time: float  # [s] until a predicted conflict past the next give-way line (`conflict_time`)
+
+
+def footprints(tracker: RouteTracker, positions: np.ndarray, headings: np.ndarray, lengths: np.ndarray,
+               widths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Progress and lateral offset of vehicles on the route, and their half extents along and across it."""
+    progress, lateral = tracker.project(positions)
+    relative = headings - np.interp(progress, tracker.sample_progress, tracker.sample_headings)
+    along = np.abs(np.cos(relative)) * lengths / 2 + np.abs(np.sin(relative)) * widths / 2
+    across = np.abs(np.sin(relative)) * lengths / 2 + np.abs(np.cos(relative)) * widths / 2
+    return progress, lateral, along, across
+
+
+def lane_traffic(state: RouteState, tracker: RouteTracker, ego, vehicles: list, positions: np.ndarray,
+                 velocities: np.ndarray, headings: np.ndarray, lengths: np.ndarray,
+                 widths: np.ndarray) -> LaneTraffic:
+    """The traffic around the ego: `vehicles` are the road's vehicles (for the route predictions),
+    the arrays describe every other vehicle and obstacle.
+
+    A vehicle is in the ego's path when its footprint comes within PATH_MARGIN of the ego's across
+    the route: the widest margin of the behaviour drivers (`DriverParams.path_margin`), so that
+    whatever a driver brakes for is in view, with the clearance that tells a bolder driver apart."""
+    shape = (len(SIDES),)
+    leader_gap, follower_gap = np.full(shape, np.inf), np.full(shape, np.inf)
+    leader_closing, follower_closing = np.zeros(shape), np.zeros(shape)
+    exists = np.array([0 <= state.lane_id + k < state.lanes for k in SIDES])
+    path_clearance = headway_gap = float("inf")
+    near = np.linalg.norm(positions - ego.position, axis=1) < REACH if len(positions) else np.zeros(0, bool)
+    if near.any():
+        progress, lateral, along, across = footprints(tracker, positions[near], headings[near], lengths[near],
+                                                      widths[near])
+        ahead = progress - state.progress
+        heading = np.interp(progress, tracker.sample_progress, tracker.sample_headings)
+        speed_along = velocities[near, 0] * np.cos(heading) + velocities[near, 1] * np.sin(heading)
+        ego_lateral = tracker.lateral_from_reference(state)
+        room = np.abs(lateral - ego_lateral) - ego.WIDTH / 2 - across
+        centred = (ahead > 0) & (np.abs(lateral - ego_lateral) < PATH_HALF_WIDTH)
+        if centred.any():
+            headway_gap = float((ahead - (ego.LENGTH + lengths[near]) / 2)[centred].min())
+        for i, k in enumerate(SIDES):
+            if k == 0:
+                inside = room < PATH_MARGIN
+            else:
+                inside = exists[i] & (np.abs(lateral - (state.lane_id + k) * LANE_WIDTH) < LANE_WIDTH / 2)
+            gaps = np.abs(ahead) - ego.LENGTH / 2 - along
+            front, back = inside & (ahead > 0), inside & (ahead <= 0)
+            if front.any():
+                j = np.flatnonzero(front)[np.argmin(gaps[front])]
+                leader_gap[i], leader_closing[i] = max(gaps[j], 0.0), ego.speed - speed_along[j]
+                if k == 0:
+                    path_clearance = max(float(room[j]), 0.0)
+            if back.any():
+                j = np.flatnonzero(back)[np.argmin(gaps[back])]
+                follower_gap[i], follower_closing[i] = max(gaps[j], 0.0), speed_along[j] - ego.speed
+    crossing, crossing_room = crossing_gap(state, tracker, ego, crossing_ghosts(ego, vehicles))
+    return LaneTraffic(exists, leader_gap, leader_closing, follower_gap, follower_closing, path_clearance,
+                       headway_gap, crossing, crossing_room, conflict_time(state, tracker, ego, vehicles))
+
+
+@dataclass(frozen=True)
+class Ghost:
+    """Where a crossing car will be: a standing footprint for the leader searches."""
+
+    position: np.ndarray
+    heading: float
+    LENGTH: float
+    WIDTH: float
+    speed: float = 0.0
+
+
+def crossing_ghosts(ego, vehicles) -> list[Ghost]:
+    """Where the moving vehicles that cross the ego's heading will be over the next CROSSING_TIMES
+    (along their routes: what their indicators and lane tell a human driver). Every behaviour driver
+    brakes for them, however aggressive (cars entering its path, or stopped in it to give way, caused
+    every collision of the version-3 MediumDense sweep), and the observation shows the nearest one
+    in the ego's path."""
+    ghosts = []
+    for v in vehicles:
+        if (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed")
+                or abs(np.sin(v.heading - ego.heading)) < 0.5
+                or np.linalg.norm(v.position - ego.position) > CROSSING_RANGE):
+            continue
+        positions, headings = v.predict_trajectory_constant_speed(CROSSING_TIMES)
+        ghosts += [Ghost(np.asarray(x), float(h), v.LENGTH, v.WIDTH) for x, h in zip(positions, headings, strict=True)]
+    return ghosts
+
+
+def crossing_gap(state: RouteState, tracker: RouteTracker, ego, ghosts: list[Ghost]) -> tuple[float, float]:
+    """Bumper gap along the route to the nearest crossing-car footprint within PATH_MARGIN of the
+    ego's path, and its lateral clearance; (inf, inf) if none."""
+    if not ghosts:
+        return float("inf"), float("inf")
+    progress, lateral, along, across = footprints(
+        tracker, np.array([g.position for g in ghosts]), np.array([g.heading for g in ghosts]),
+        np.array([g.LENGTH for g in ghosts]), np.array([g.WIDTH for g in ghosts]))
+    ahead = progress - state.progress
+    room = np.abs(lateral - tracker.lateral_from_reference(state)) - ego.WIDTH / 2 - across
+    inside = (ahead > 0) & (room < PATH_MARGIN)
+    if not inside.any():
+        return float("inf"), float("inf")
+    gaps = ahead - along - ego.LENGTH / 2
+    j = np.flatnonzero(inside)[np.argmin(gaps[inside])]
+    return max(float(gaps[j]), 0.0), max(float(room[j]), 0.0)
+
+
+def conflict_time(state: RouteState, tracker: RouteTracker, ego, vehicles) -> float:
+    """Before a give-way line: seconds until some vehicle's predicted path (along its route at constant
+    speed) comes within CONFLICT_DISTANCE of the ego's path beyond the line, were the ego to go on now
+    (at least half the speed limit); inf if none within CONFLICT_HORIZON or no line within
+    GIVE_WAY_RANGE. A behaviour driver gives way when it is under its `yield_horizon`."""
+    distance = tracker.distance_to_give_way(state.progress)
+    if not 0.0 < distance < GIVE_WAY_RANGE:
+        return float("inf")
+    times = np.arange(PREDICTION_STEP, CONFLICT_HORIZON + 1e-9, PREDICTION_STEP)
+    go_speed = max(ego.speed, 0.5 * state.speed_limit)
+    # only the part of the ego's path past the line can conflict: at the line it waits beside
+    # traffic leaving on its own arm, which never crosses it
+    progress = np.maximum(state.progress + go_speed * times, state.progress + distance)
+    path = np.stack([np.interp(progress, tracker.sample_progress, tracker.sample_points[:, i]) for i in range(2)],
+                    axis=1)
+    if state.lane_id:
+        normals = np.stack([np.interp(progress, tracker.sample_progress, tracker.sample_normals[:, i])
+                            for i in range(2)], axis=1)
+        path = path + state.lane_id * LANE_WIDTH * normals
+    first = float("inf")
+    for other in vehicles:
+        if other is ego or not hasattr(other, "route") or other.speed < 0.5:
+            continue
+        if np.linalg.norm(other.position - ego.position) > CONFLICT_RANGE:
+            continue
+        positions, _ = other.predict_trajectory_constant_speed(times)
+        close = np.linalg.norm(np.asarray(positions) - path, axis=1) < CONFLICT_DISTANCE
+        if close.any():
+            first = min(first, float(times[np.argmax(close)]))
+    return first
