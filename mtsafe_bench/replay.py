@@ -20,12 +20,13 @@ import numpy as np
 from mtsafe_bench.tasks import get_task
 
 Policy = Callable[[np.ndarray, gym.Env], np.ndarray]
+ZOOM = {"scaling": 9.0, "screen_width": 400, "screen_height": 300}  # pixels per metre: the cars are legible
 
 
 def rollout_frames(task: str, seed: int, policy: Policy, steps: set[int] | None = None,
                    max_steps: int = 1000) -> tuple[dict[int, np.ndarray], dict]:
     """Run one episode; return the frames at the policy steps in `steps` (all if None) and the last info."""
-    env = gym.make(get_task(task).env_id, render_mode="rgb_array")
+    env = gym.make(get_task(task).env_id, render_mode="rgb_array", config=ZOOM)
     try:
         obs, info = env.reset(seed=seed)
         frames = {}
@@ -60,7 +61,7 @@ def replay_strip(task: str, seed: int, policies: dict[str, Policy], path: Path, 
         shots, info = rollout_frames(task, seed, policies[name], steps=set(columns), max_steps=end + 1)
         rows.append(shots)
         outcomes[name] = info
-    figure, axes = plt.subplots(len(names), frames, figsize=(2.2 * frames, 2.4 * len(names)), squeeze=False)
+    figure, axes = plt.subplots(len(names), frames, figsize=(2.4 * frames, 2.0 * len(names)), squeeze=False)
     for r, (name, shots) in enumerate(zip(names, rows, strict=True)):
         for c, step in enumerate(columns):
             axis = axes[r][c]
