@@ -1,8 +1,8 @@
 """What went wrong when an episode fails: a label for the ego's collision or leaving the road.
 
 A failure rate says how often; the label says what to fix (docs/imitation.md: behaviour cloning's
-failures were rear-end collisions at closing speeds of 4-10 m/s, a representation problem, not a
-shortage of data). The environment labels its last step (`info["failure"]`, "" while none) and the
+failures on the version-5 observation were rear-end collisions at closing speeds of 4-10 m/s, in
+states its data did not cover, with a leader its observation did not name). The environment labels its last step (`info["failure"]`, "" while none) and the
 evaluation records carry it.
 """
 
