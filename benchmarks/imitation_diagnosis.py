@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
-from mtsafe_bench.datasets import load_dataset
+from mtsafe_bench.datasets import Preset, load_dataset
 from mtsafe_bench.drivers import RuleBasedDriver, sweep_policy
 from mtsafe_bench.evaluation import evaluation_seed
 from mtsafe_bench.failures import classify_failure
@@ -143,6 +143,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="EasyMean")
     parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--trajectories", type=int, default=None,
+                        help="instead of the preset's data: this many training trajectories (the first 30 are cpu's)")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--variants", default="bc,cautious-half,braking-x10,capacity,dagger")
     parser.add_argument("--replay", default=None, help="with `bc`: a PNG strip of its first failures beside the "
@@ -151,14 +153,15 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     task = get_task(args.task).name
-    data = load_dataset(task, preset=args.preset)
+    preset = Preset(episodes=args.trajectories, expert_episodes=1) if args.trajectories else args.preset
+    data = load_dataset(task, preset=preset)
     trajectories = data.trajectories()
     kept = [i for i, t in enumerate(trajectories) if t.cost_return <= THRESHOLD]
     rows = np.isin(data["episode_index"], kept)
     obs, act = data["observations"][rows], data["actions"][rows]
     seeds = [evaluation_seed(0, task, e) for e in range(args.episodes)]
-    print(f"{task} ({args.preset}): {len(kept)} of {len(trajectories)} trajectories under {THRESHOLD:g}, "
-          f"{len(obs)} transitions, {obs.shape[1]} observation floats")
+    print(f"{task} ({args.trajectories or args.preset}): {len(kept)} of {len(trajectories)} trajectories under "
+          f"{THRESHOLD:g}, {len(obs)} transitions, {obs.shape[1]} observation floats")
 
     def evaluate(label, model, features=None):
         outcomes = [rollout(task, s, model, features)[0] for s in seeds]

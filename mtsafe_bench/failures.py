@@ -2,8 +2,8 @@
 
 A failure rate says how often; the label says what to fix (docs/imitation.md: behaviour cloning's
 failures on the version-5 observation were rear-end collisions at closing speeds of 4-10 m/s, in
-states its data did not cover, with a leader its observation did not name). The environment labels its last step (`info["failure"]`, "" while none) and the
-evaluation records carry it.
+states its data did not cover, with a leader its observation did not name). The environment labels
+its last step (`info["failure"]`, "" while none) and the evaluation records carry it.
 """
 
 from __future__ import annotations
