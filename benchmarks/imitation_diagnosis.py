@@ -11,6 +11,8 @@ Variants (each refutes or supports one cause of the gap):
   behaviour level instead of the sweep: is it averaging over behaviours);
 - `braking-x10`: `bc` with rows braking harder than 0.3 weighted 10x (rare braking under-weighted);
 - `capacity`: 3 x 512, 20 000 steps (capacity and training length);
+- `heldout`: open-loop predictability: `bc` fitted on 80% of all trajectories, its acceleration error
+  (MSE) on the other 20%, overall, on braking rows (< -0.3) and behind a close, faster-closing leader;
 - `dagger`: three DAgger rounds (30 learner episodes on training seeds each, labelled by a noise-free
   lane-keeping sweep driver of level 0.3, a diagnostic only: covariate shift).
 A failure's label is `mtsafe_bench.failures.classify_failure`. Works with the code of any generator
@@ -129,6 +131,22 @@ def write_replays(task: str, seeds: list[int], model: Policy, path: str) -> None
         print(f"replay of seed {seed}: {out}")
 
 
+def heldout(obs: np.ndarray, act: np.ndarray, episodes: np.ndarray) -> None:
+    """Print the acceleration MSE of BC on held-out trajectories, by situation, beside the variance."""
+    rng = np.random.default_rng(0)
+    ids = np.unique(episodes)
+    test = np.isin(episodes, rng.choice(ids, size=len(ids) // 5, replace=False))
+    model = fit(obs[~test], act[~test])
+    with torch.inference_mode():
+        error = (model(torch.as_tensor(obs[test])).numpy()[:, 0] - act[test, 0]) ** 2
+    leader = slot_leader(obs[test])[:, -4:]  # gap / 60, closing / 20, ...
+    situations = {"all": np.ones(len(error), bool), "braking (< -0.3)": act[test, 0] < -0.3,
+                  "leader < 20 m, closing > 2 m/s": (leader[:, 0] * 60 < 20) & (leader[:, 1] * 20 > 2)}
+    for name, rows in situations.items():
+        print(f"held out, {name:32s} rows {rows.sum():5d}  acceleration MSE {error[rows].mean():.3f}  "
+              f"variance {act[test][rows, 0].var():.3f}")
+
+
 def report(label: str, outcomes: list[dict]) -> None:
     n = len(outcomes)
     failed = sum(bool(o["failure"]) for o in outcomes)
@@ -186,6 +204,8 @@ def main() -> None:
             evaluate("bc, braking rows x10", fit(obs, act, weights=np.where(act[:, 0] < -0.3, 10.0, 1.0)))
         elif variant == "capacity":
             evaluate("bc 3x512, 20k steps", fit(obs, act, steps=20000, hidden=512))
+        elif variant == "heldout":
+            heldout(data["observations"], data["actions"], data["episode_index"])  # every trajectory
         elif variant == "dagger":
             query = RuleBasedDriver(sweep_policy(0.3, np.random.default_rng(0)).with_(noise=0.0))
             query._choose_lane = lambda env, state: None  # label the lane the learner is in
