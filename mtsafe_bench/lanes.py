@@ -164,12 +164,7 @@ def conflict_time(state: RouteState, tracker: RouteTracker, ego, vehicles) -> fl
     # only the part of the ego's path past the line can conflict: at the line it waits beside
     # traffic leaving on its own arm, which never crosses it
     progress = np.maximum(state.progress + go_speed * times, state.progress + distance)
-    path = np.stack([np.interp(progress, tracker.sample_progress, tracker.sample_points[:, i]) for i in range(2)],
-                    axis=1)
-    if state.lane_id:
-        normals = np.stack([np.interp(progress, tracker.sample_progress, tracker.sample_normals[:, i])
-                            for i in range(2)], axis=1)
-        path = path + state.lane_id * LANE_WIDTH * normals
+    path = tracker.points_at(progress, state.lane_id * LANE_WIDTH)
     first = float("inf")
     for other in vehicles:
         if other is ego or not hasattr(other, "route") or other.speed < 0.5:

@@ -148,9 +148,7 @@ def aim_point(state: RouteState, tracker: RouteTracker, ego_position: np.ndarray
     the point the drivers' pure-pursuit steering aims at (a tight junction turn is a few metres of
     the 10-50 m heading samples)."""
     at = state.progress + max(6.0, 0.8 * ego_speed)
-    point = np.array([np.interp(at, tracker.sample_progress, tracker.sample_points[:, i]) for i in range(2)])
-    normal = np.array([np.interp(at, tracker.sample_progress, tracker.sample_normals[:, i]) for i in range(2)])
-    offset = point + state.lane_id * LANE_WIDTH * normal - ego_position
+    offset = tracker.points_at(at, state.lane_id * LANE_WIDTH)[0] - ego_position
     c, s = np.cos(ego_heading), np.sin(ego_heading)
     return [(offset[0] * c + offset[1] * s) / AIM_SCALE, (-offset[0] * s + offset[1] * c) / AIM_SCALE]
 

@@ -109,6 +109,15 @@ class RouteTracker:
         ahead = self.give_way_starts[self.give_way_starts > progress]
         return float(ahead.min() - progress) if len(ahead) else float("inf")
 
+    def points_at(self, progress: np.ndarray, lateral: float = 0.0) -> np.ndarray:
+        """World points at `progress` along the reference line, `lateral` metres to its right."""
+        progress = np.atleast_1d(progress)
+        point = np.stack([np.interp(progress, self.sample_progress, self.sample_points[:, i]) for i in range(2)], 1)
+        if not lateral:
+            return point
+        normal = np.stack([np.interp(progress, self.sample_progress, self.sample_normals[:, i]) for i in range(2)], 1)
+        return point + lateral * normal
+
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Progress and signed lateral offset (from lane 0) of world points on the reference line."""
         if len(points) == 0:

@@ -15,9 +15,8 @@ NAMES = feature_names(8)
 def place(env, progress: float, lateral: float = 0.0):
     """World position and heading at `progress` along the route's reference lane, `lateral` to the right."""
     tracker = env.tracker
-    point = np.array([np.interp(progress, tracker.sample_progress, tracker.sample_points[:, i]) for i in range(2)])
-    normal = np.array([np.interp(progress, tracker.sample_progress, tracker.sample_normals[:, i]) for i in range(2)])
-    return point + lateral * normal, float(np.interp(progress, tracker.sample_progress, tracker.sample_headings))
+    return tracker.points_at(progress, lateral)[0], float(np.interp(progress, tracker.sample_progress,
+                                                                    tracker.sample_headings))
 
 
 def scene_with(env, ego_progress: float, cars: list[tuple[float, float, float]]):
