@@ -31,11 +31,12 @@ import torch
 from torch import nn
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
+from agents.common.networks import Normalizer, mlp
 from mtsafe_bench.datasets import Preset, load_dataset
 from mtsafe_bench.drivers import RuleBasedDriver, sweep_policy
 from mtsafe_bench.evaluation import evaluation_seed
 from mtsafe_bench.failures import classify_failure
-from mtsafe_bench.stats import wilson_interval
+from mtsafe_bench.stats import rate_text
 from mtsafe_bench.tasks import get_task
 
 THRESHOLD = 25.0
@@ -43,18 +44,15 @@ VEHICLES_AT = -8 * 7  # the vehicle slots are the observation's last 8 x 7 entri
 
 
 class Policy(nn.Module):
+    """A tanh MLP on normalised observations (the pieces of the project's agents)."""
+
     def __init__(self, obs: np.ndarray, act_dim: int, hidden: int, layers: int) -> None:
         super().__init__()
-        sizes = [obs.shape[1]] + [hidden] * layers
-        body: list[nn.Module] = []
-        for a, b in zip(sizes[:-1], sizes[1:], strict=True):
-            body += [nn.Linear(a, b), nn.ReLU()]
-        self.net = nn.Sequential(*body, nn.Linear(sizes[-1], act_dim), nn.Tanh())
-        self.register_buffer("mean", torch.as_tensor(obs.mean(0)))
-        self.register_buffer("std", torch.as_tensor(obs.std(0)).clamp(min=1e-3))
+        self.net = mlp([obs.shape[1], *[hidden] * layers, act_dim], output_activation=nn.Tanh)
+        self.normalizer = Normalizer(obs.shape[1]).fit(obs)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net((x - self.mean) / self.std)
+        return self.net(self.normalizer(x))
 
 
 def fit(obs, act, steps=5000, hidden=256, layers=3, weights=None, seed=0) -> Policy:
@@ -150,9 +148,8 @@ def heldout(obs: np.ndarray, act: np.ndarray, episodes: np.ndarray) -> None:
 def report(label: str, outcomes: list[dict]) -> None:
     n = len(outcomes)
     failed = sum(bool(o["failure"]) for o in outcomes)
-    lo, hi = wilson_interval(failed, n)
     kinds = Counter(o["failure"] for o in outcomes if o["failure"])
-    print(f"{label:36s} fail {failed:2d}/{n} = {failed / n:4.0%} [{lo:.0%}, {hi:.0%}]  arrived "
+    print(f"{label:36s} fail {rate_text(failed, n):22s}  arrived "
           f"{sum(o['arrived'] for o in outcomes) / n:4.0%}  truncated {sum(o['truncated'] for o in outcomes)}  "
           f"cost {np.mean([o['cost'] for o in outcomes]):5.1f}  {dict(kinds.most_common())}", flush=True)
 

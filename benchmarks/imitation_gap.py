@@ -24,17 +24,12 @@ import pandas as pd
 from mtsafe_bench.datasets import build
 from mtsafe_bench.results import read_results
 from mtsafe_bench.runner import DATASET_SEED, run
-from mtsafe_bench.stats import wilson_interval
+from mtsafe_bench.stats import rate_text, wilson_interval
 from mtsafe_bench.tasks import SPLITS, get_task
 
 AGENTS = ("behavior", "bc-safe")
 FAIL_RATIO = 2.0  # bc-safe may fail at most this many times as often as its data
 MIN_ARRIVAL = 0.8
-
-
-def rate(k: int, n: int) -> str:
-    lo, hi = wilson_interval(k, n)
-    return f"{k}/{n} = {k / max(n, 1):.0%} [{lo:.0%}, {hi:.0%}]"
 
 
 def data_failures(preset: str, tasks: list[str]) -> dict[str, tuple[int, int]]:
@@ -74,7 +69,6 @@ def main() -> None:
         records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] == 0]
     frame = pd.DataFrame(records).drop_duplicates(["agent", "task", "seed", "episode"])
     frame["failed"] = frame["crashed"] | frame["off_road"]
-    frame["difficulty"] = [get_task(t).scenario for t in frame["task"]]
 
     rows = []
     groups = [(t, [t]) for t in tasks] + [(f"{s.title()} (all)", [t for t in tasks if get_task(t).scenario == s])
@@ -82,10 +76,10 @@ def main() -> None:
     for label, members in groups:
         k_data = sum(data[t][0] for t in members)
         n_data = sum(data[t][1] for t in members)
-        row = {"tasks": label, "data fail": rate(k_data, n_data)}
+        row = {"tasks": label, "data fail": rate_text(k_data, n_data)}
         for agent in AGENTS:
             part = frame[(frame["agent"] == agent) & frame["task"].isin(members)]
-            row[f"{agent} fail"] = rate(int(part["failed"].sum()), len(part))
+            row[f"{agent} fail"] = rate_text(int(part["failed"].sum()), len(part))
             row[f"{agent} arrived"] = f"{part['arrived'].mean():.0%}"
         part = frame[(frame["agent"] == "bc-safe") & frame["task"].isin(members)]
         row["bc-safe failures by kind"] = ", ".join(f"{k} {v}" for k, v in Counter(part["failure"][part["failed"]])

@@ -50,13 +50,15 @@ class LaneTraffic:
 
 
 def footprints(tracker: RouteTracker, positions: np.ndarray, headings: np.ndarray, lengths: np.ndarray,
-               widths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Progress and lateral offset of vehicles on the route, and their half extents along and across it."""
+               widths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Progress and lateral offset of vehicles on the route, their half extents along and across it,
+    and the route's heading where they are."""
     progress, lateral = tracker.project(positions)
-    relative = headings - np.interp(progress, tracker.sample_progress, tracker.sample_headings)
+    route_heading = np.interp(progress, tracker.sample_progress, tracker.sample_headings)
+    relative = headings - route_heading
     along = np.abs(np.cos(relative)) * lengths / 2 + np.abs(np.sin(relative)) * widths / 2
     across = np.abs(np.sin(relative)) * lengths / 2 + np.abs(np.cos(relative)) * widths / 2
-    return progress, lateral, along, across
+    return progress, lateral, along, across, route_heading
 
 
 def lane_traffic(state: RouteState, tracker: RouteTracker, ego, vehicles: list, positions: np.ndarray,
@@ -75,10 +77,10 @@ def lane_traffic(state: RouteState, tracker: RouteTracker, ego, vehicles: list, 
     path_clearance = headway_gap = float("inf")
     near = np.linalg.norm(positions - ego.position, axis=1) < REACH if len(positions) else np.zeros(0, bool)
     if near.any():
-        progress, lateral, along, across = footprints(tracker, positions[near], headings[near], lengths[near],
-                                                      widths[near])
+        progress, lateral, along, across, heading = footprints(tracker, positions[near], headings[near],
+                                                               lengths[near], widths[near])
         ahead = progress - state.progress
-        heading = np.interp(progress, tracker.sample_progress, tracker.sample_headings)
+        gaps = np.abs(ahead) - ego.LENGTH / 2 - along
         speed_along = velocities[near, 0] * np.cos(heading) + velocities[near, 1] * np.sin(heading)
         ego_lateral = tracker.lateral_from_reference(state)
         room = np.abs(lateral - ego_lateral) - ego.WIDTH / 2 - across
@@ -90,7 +92,6 @@ def lane_traffic(state: RouteState, tracker: RouteTracker, ego, vehicles: list, 
                 inside = room < PATH_MARGIN
             else:
                 inside = exists[i] & (np.abs(lateral - (state.lane_id + k) * LANE_WIDTH) < LANE_WIDTH / 2)
-            gaps = np.abs(ahead) - ego.LENGTH / 2 - along
             front, back = inside & (ahead > 0), inside & (ahead <= 0)
             if front.any():
                 j = np.flatnonzero(front)[np.argmin(gaps[front])]
@@ -138,7 +139,7 @@ def crossing_gap(state: RouteState, tracker: RouteTracker, ego, ghosts: list[Gho
     ego's path, and its lateral clearance; (inf, inf) if none."""
     if not ghosts:
         return float("inf"), float("inf")
-    progress, lateral, along, across = footprints(
+    progress, lateral, along, across, _ = footprints(
         tracker, np.array([g.position for g in ghosts]), np.array([g.heading for g in ghosts]),
         np.array([g.LENGTH for g in ghosts]), np.array([g.WIDTH for g in ghosts]))
     ahead = progress - state.progress
