@@ -255,6 +255,15 @@ class SpatialRoad(Road):
                 vehicle.handle_collisions(other, dt)
 
 
+def blocks(vehicle, other) -> bool:
+    """Whether `vehicle` is ahead of `other` and within its width of `other`'s heading line (any
+    orientation: across it, its length counts)."""
+    offset = vehicle.position - other.position
+    c, s = np.cos(other.heading), np.sin(other.heading)
+    return bool(offset[0] * c + offset[1] * s > 0
+                and abs(-offset[0] * s + offset[1] * c) < (other.WIDTH + vehicle.LENGTH) / 2)
+
+
 class FastRoad(RegulatedRoad, SpatialRoad):
     """A regulated road (right of way at junctions) on top of `SpatialRoad`.
 
@@ -274,7 +283,14 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         """Who gives way: a car already inside a junction is committed, so the one still outside
         yields, and traffic never drives into an ego car inside a junction; otherwise highway-env's
         rule (lane priority, then the one behind). Stock regulation also stops cars inside the
-        junction, which then block it for everyone (gridlock)."""
+        junction, which then block it for everyone (gridlock).
+
+        A traffic car already in the ego's path ahead of it, with the ego not in its own path, never
+        yields to the ego: stopping there cannot avoid the ego, it only blocks it (behaviour clones
+        crept into such cars, or were hit standing behind them in the junction; docs/imitation.md)."""
+        for ego, car in ((v1, v2), (v2, v1)):
+            if isinstance(ego, EgoVehicle) and blocks(car, ego) and not blocks(ego, car):
+                return ego
         inside1 = v1.lane_index[:2] in self.junction_roads
         inside2 = v2.lane_index[:2] in self.junction_roads
         if inside1 and isinstance(v1, EgoVehicle):
