@@ -37,8 +37,9 @@ class TaskContext:
     """What an agent may know about the task of one episode, besides its observations.
 
     `prompts` are expert trajectories of the task (its expert pool; on an unseen task of the
-    few-shot protocol only its k demonstrations). `seed` is the episode's own seed, for agents that
-    sample: drawing from it keeps an episode's actions independent of the batch it runs in.
+    few-shot protocol only its k demonstrations). `seed` is the episode's agent seed (derived from,
+    but not equal to, its environment seed: `evaluation.agent_seed`), for agents that sample: drawing
+    from it keeps an episode's actions independent of the batch it runs in and of the traffic.
     """
 
     task: str

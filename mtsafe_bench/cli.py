@@ -194,6 +194,9 @@ def _reproduce_command(args: argparse.Namespace) -> int:
         print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments, {len(done)} finished; the rest "
               f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); "
               f"trained models under {root} are not trained again, finished episodes are skipped")
+        from mtsafe_bench.reproduce import power_lines
+
+        print("\n" + "\n".join(power_lines(root, args.preset)))
         return 0
     if not args.tables_only:
         reproduce(args.preset, root, args.workers, args.backend, args.address, experiments, agents, args.seeds)

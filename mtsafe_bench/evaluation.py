@@ -3,8 +3,8 @@ Gymnasium vector env, with one `act` call per step for the whole batch.
 
 Batching across tasks saves the diffusion planners most of the fixed cost of an `act` call (one
 call per step for the nine tasks instead of nine; docs/performance.md). Every agent keeps its
-per-slot state (task, prompts, random generator seeded by the slot's environment seed) per context,
-so a slot's actions do not depend on its batch-mates. An agent that names its per-slot attributes
+per-slot state (task, prompts, random generator seeded by `agent_seed` of the slot's environment
+seed) per context, so a slot's actions do not depend on its batch-mates. An agent that names its per-slot attributes
 (`Agent.SLOT_STATE`) stops being asked for a slot once its episode is over: a batch runs as long as
 its longest episode, and the cost of `act` grows with its rows.
 """
@@ -25,6 +25,14 @@ from mtsafe_bench.costs import COST_COMPONENTS
 from mtsafe_bench.tasks import get_task
 
 EVALUATION = 2  # seed purpose: evaluation episodes never share a seed with training or expert data
+AGENT = 3  # seed purpose: an agent's own random stream in an episode
+
+
+def agent_seed(env_seed: int) -> int:
+    """The seed of an agent's random stream in the episode with environment seed `env_seed`: a
+    stream of its own, so that the agent's noise is not the traffic's (`default_rng(env_seed)` has
+    exactly the state of the environment's `np_random`). Results of data generator 7 on use it."""
+    return int(np.random.SeedSequence([env_seed, AGENT]).generate_state(1)[0])
 
 
 def evaluation_seed(seed: int, task: str, episode: int) -> int:
@@ -147,7 +155,7 @@ def evaluate_batch(
         observations, _ = envs.reset(seed=seeds)
         if agent.privileged:
             _call(agent, "attach", list(envs.envs))
-        _call(agent, "reset", [context.with_(cost_threshold=float(t), seed=s)
+        _call(agent, "reset", [context.with_(cost_threshold=float(t), seed=agent_seed(s))
                                for (context, t, _), s in zip(slots, seeds, strict=True)])
         active = np.ones(size, bool)
         held = np.arange(size)  # the slots the agent acts for: all, or only the running ones (SLOT_STATE)

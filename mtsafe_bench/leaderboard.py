@@ -1,11 +1,14 @@
 """The leaderboard: the paper's tables and figures, rebuilt from results files alone.
 
 Tables (Markdown, CSV and LaTeX, one file each):
-- `standard` -> Tables I-II: per task and Mean, reward and cost (mean +- std) of each agent;
+- `standard` -> Tables I-II: per task and Mean, reward and cost (mean [95% interval]) of each agent;
 - `thresholds` -> Table III: the Mean row of each agent at each threshold;
-- `fewshot` -> Table IV: per task, then the Mean over seen (trained) and over unseen tasks.
+- `fewshot` -> Table IV: per task, then the Mean over seen (trained) and over unseen tasks;
+- below each, every agent's Mean row in full: both intervals, the normalised reward's mean and IQM,
+  the normalised cost, and the failure, arrival and truncation rates (`mtsafe_bench.aggregate`).
 In every row the best reward among the safe agents (normalised cost <= 1) is bold, and a cost
-marked with a dagger is above the threshold. The CSV files hold the unrounded long form.
+marked with a dagger is above the threshold (a double dagger: its interval is, too). The CSV files
+hold the unrounded long form.
 Markdown and LaTeX are written by two small functions here, not by pandas' `to_markdown` and
 `to_latex`, which would add the `tabulate` and `jinja2` dependencies for a few lines of output.
 """
@@ -23,7 +26,7 @@ from mtsafe_bench.aggregate import results_frame, summary
 from mtsafe_bench.tasks import TASKS
 
 PAPER_ORDER = ["cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff", "bc-safe", "behavior", "random"]
-UNSAFE, BOLD = "†", "**"
+UNSAFE, DECIDED_UNSAFE, BOLD = "†", "‡", "**"
 
 
 def agent_order(agents: Iterable[str]) -> list[str]:
@@ -37,8 +40,21 @@ def row_order(rows: Iterable[str]) -> list[str]:
     return tasks + [r for r in rows if r not in TASKS]
 
 
-def _cell(mean: float, std: float) -> str:
-    return f"{mean:.2f} ± {std:.2f}"
+def _cell(row: pd.Series, measure: str) -> str:
+    """'mean [low, high]': the interval over episodes, or where a cell has one episode per seed the
+    one over seeds; the mean alone where there is neither."""
+    mean, low, high = row[f"{measure}_mean"], row[f"{measure}_low"], row[f"{measure}_high"]
+    if pd.isna(low):
+        low, high = row[f"{measure}_seeds_low"], row[f"{measure}_seeds_high"]
+    return f"{mean:.2f} [{low:.2f}, {high:.2f}]" if pd.notna(low) else f"{mean:.2f}"
+
+
+def _interval(row: pd.Series, column: str, percent: bool = False) -> str:
+    """'value [low, high]' for a column with `_low` / `_high` companions."""
+    value, low, high = row[column], row[f"{column}_low"], row[f"{column}_high"]
+    if percent:
+        return f"{value:.0%} [{low:.0%}, {high:.0%}]"
+    return f"{value:.2f} [{low:.2f}, {high:.2f}]" if pd.notna(low) else f"{value:.2f}"
 
 
 def _wide(table: pd.DataFrame, row_key: str, col_key: str) -> tuple[list[str], list[str], dict]:
@@ -52,10 +68,11 @@ def _wide(table: pd.DataFrame, row_key: str, col_key: str) -> tuple[list[str], l
         safe = part[part["safe"]]
         best = safe["reward_mean"].max() if len(safe) else None
         for _, r in part.iterrows():
-            reward = _cell(r["reward_mean"], r["reward_std"])
+            reward = _cell(r, "reward")
             if r["safe"] and best is not None and r["reward_mean"] == best and col_key == "agent":
                 reward = f"{BOLD}{reward}{BOLD}"
-            cost = _cell(r["cost_mean"], r["cost_std"]) + ("" if r["safe"] else f" {UNSAFE}")
+            mark = "" if r["safe"] else f" {DECIDED_UNSAFE if r['safe_verdict'] == 'no' else UNSAFE}"
+            cost = _cell(r, "cost") + mark
             cells[(row, r[col_key])] = (reward, cost)
     return rows, cols, cells
 
@@ -71,7 +88,7 @@ def _markdown(title: str, row_label: str, rows: list, cols: list, cells: dict) -
 
 def _latex(title: str, row_label: str, rows: list, cols: list, cells: dict) -> str:
     def tex(text: str) -> str:
-        text = text.replace("±", r"$\pm$").replace(UNSAFE, r"$^\dagger$")
+        text = text.replace(DECIDED_UNSAFE, r"$^\ddagger$").replace(UNSAFE, r"$^\dagger$")
         if text.startswith(BOLD):
             text = r"\textbf{" + text.strip("*") + "}"
         return text
@@ -102,6 +119,36 @@ TITLES = {
 }
 
 
+SUMMARY_ROWS = ("Mean", "Seen mean", "Unseen mean")
+LEGEND = (f"\nBold: the best reward among safe agents (normalised cost <= 1). {UNSAFE}: cost above the threshold; "
+          f"{DECIDED_UNSAFE}: its whole interval is. Mean [95% interval over episodes, resampled within each task "
+          "and training seed; with one episode per seed, over seeds]; "
+          "Mean rows: per (seed, episode), the average over the tasks. The intervals' rule: "
+          "`mtsafe_bench.stats`.\n")
+
+
+def mean_rows_markdown(table: pd.DataFrame) -> str:
+    """Every agent's Mean rows with all their statistics: the interval over episodes and the one that
+    also resamples training seeds, the normalised reward's mean and IQM, the normalised cost, and the
+    failure / arrival / truncation rates, over how many tasks, seeds and episodes."""
+    rows = table[table["task"].isin(SUMMARY_ROWS)]
+    lines = ["### Mean rows in full", "",
+             "| row | agent | threshold | reward | reward, seeds resampled | cost | cost, seeds resampled | "
+             "normalised reward | IQM | normalised cost | safe | failed | arrived | truncated | tasks x episodes "
+             "|", "|" + "---|" * 15]
+    for _, r in rows.sort_values(["task", "threshold"], ascending=[True, False], kind="stable").iterrows():
+        seeds = {m: (f"[{r[f'{m}_seeds_low']:.2f}, {r[f'{m}_seeds_high']:.2f}]" if pd.notna(r[f"{m}_seeds_low"])
+                     else "–") for m in ("reward", "cost")}
+        lines.append(
+            f"| {r['task']} | {r['agent']} | {r['threshold']:g} | {_cell(r, 'reward')} | {seeds['reward']} | "
+            f"{_cell(r, 'cost')} | {seeds['cost']} | {_cell(r, 'normalized_reward')} | "
+            f"{_interval(r, 'normalized_reward_iqm')} | {_cell(r, 'normalized_cost')} | {r['safe_verdict']} | "
+            f"{_interval(r, 'failure', True)} | {_interval(r, 'arrival', True)} | {_interval(r, 'truncation', True)} | "
+            f"{r['tasks']} x {r['episodes']} ({r['seeds']} seeds) |")
+    return "\n".join(lines) + "\n\n\"safe\": yes or no when the normalised cost's interval lies on one side of 1. " \
+        "Failed: a collision or leaving the road; intervals of rates are Wilson's.\n"
+
+
 def tables(frame: pd.DataFrame) -> dict[str, tuple[str, str, pd.DataFrame]]:
     """Per protocol: (markdown, latex, long-form summary)."""
     out = {}
@@ -123,10 +170,8 @@ def tables(frame: pd.DataFrame) -> dict[str, tuple[str, str, pd.DataFrame]]:
                 rows, cols, cells = _wide(at, "task", "agent")
                 blocks_md.append(_markdown(title, "task", rows, cols, cells))
                 blocks_tex.append(_latex(title, "task", rows, cols, cells))
-        legend = (f"\nBold: the best reward among safe agents (normalised cost <= 1). {UNSAFE}: cost above the "
-                  "threshold. Mean ± std over seeds x episodes; Mean rows: per (seed, episode), the average over "
-                  "tasks, then mean ± std.\n")
-        out[protocol] = ("\n".join(blocks_md) + legend, "\n".join(blocks_tex), table)
+        out[protocol] = ("\n".join(blocks_md) + LEGEND + "\n" + mean_rows_markdown(table),
+                         "\n".join(blocks_tex), table)
     return out
 
 

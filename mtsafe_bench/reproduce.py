@@ -65,11 +65,14 @@ REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 # seeds (a mean and a spread), to bring the whole reproduction towards 8 hours of 2 cores (the dry
 # run's estimate, docs/performance.md, is still above it); Tables I-III keep 3.
 SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2, "fewshot": 2}}
-# Fewer evaluation episodes per task (and threshold) for some experiments at a preset. At `cpu` the
-# evaluations are most of the time (episodes of 400-600 steps at 0.02-0.04 s each, docs/performance.md):
-# Table III takes 1 per task and threshold (27 per threshold over 3 seeds, against Tables I-II's 81) and
-# the two figures, drawn from the training curves, 1 per task for their final models.
-EPISODE_CAPS: dict[str, dict[str, int]] = {"cpu": {"thresholds": 1, "ablations": 1, "p_beta": 1}}
+# Evaluation episodes per task (and threshold) and seed of some experiments at a preset, in place of
+# the run preset's (the protocols' 10 where time allows). At `cpu` they are chosen from the power the dry run prints
+# (`reproduce --dry-run`, from the generator-5 records): the ablation and p_beta claims need 7 to 375
+# episodes per task to be decided at their measured effects, Tables I-II rest on 9 (3 seeds x 3).
+# Evaluation is cheap next to training, so the figures' models get 6 per seed (12 per task, from 1)
+# and Table III 2 per threshold (from 1): +2.5 h of one core, the whole reproduction ~8 h on 2
+# workers by the dry run's estimate.
+EVALUATION_EPISODES: dict[str, dict[str, int]] = {"cpu": {"tables": 3, "thresholds": 2, "ablations": 6, "p_beta": 6}}
 
 
 @dataclass(frozen=True)
@@ -125,11 +128,11 @@ def experiment_seeds(name: str, preset: str) -> int:
 
 
 def experiment_episodes(name: str, preset: str) -> int:
-    """Evaluation episodes per task and threshold of an experiment at a preset: the run preset's or
-    protocol's, capped by EPISODE_CAPS."""
+    """Evaluation episodes per task (and threshold) and seed of an experiment at a preset: its
+    EVALUATION_EPISODES, else the run preset's or protocol's."""
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     episodes = run_preset.episodes or get_protocol(EXPERIMENTS[name].protocol).episodes
-    return min(episodes, EPISODE_CAPS.get(preset, {}).get(name, episodes))
+    return EVALUATION_EPISODES.get(preset, {}).get(name, episodes)
 
 
 def protocol_episodes(job: Job, preset: str) -> dict[str, int]:
@@ -335,26 +338,61 @@ def _ray(jobs: list[Job], preset: str, root: Path, address: str | None, finished
         finished(ray.get(ready[0]))
 
 
+OLDEST_READ_VERSION = 5  # results of data generators from this one on are still read (and named as such)
+
+
+@dataclass(frozen=True)
+class ExperimentRecords:
+    """The records an experiment is built from, and what made them: the data generator's version
+    and whether its few-shot models were selected on the unseen tasks (the rule before 2026-12-16)."""
+
+    records: list[dict[str, Any]]
+    generator_version: int
+    selected_on_unseen: bool = False
+
+
 def experiment_records(records: Sequence[dict[str, Any]], name: str, preset: str) -> list[dict[str, Any]]:
+    """`match_experiment(...).records`."""
+    return match_experiment(records, name, preset).records
+
+
+def match_experiment(records: Sequence[dict[str, Any]], name: str, preset: str) -> ExperimentRecords:
     """The records experiment `name` is built from: the results of its agents under its protocol and
     their training curves, of its seeds, made with the configuration its jobs run now. A result of a
     superseded configuration (say, before an evaluation-only setting changed, so the same label) or
     of the same agent under another protocol's model (CDCP's few-shot curves) stays on disk but is
-    left out: each record's `config_hash` must be its plan's (`curves_hash` for a curve record)."""
+    left out: each record's `config_hash` must be its plan's (`curves_hash` for a curve record).
+
+    Results of an older data generator (down to OLDEST_READ_VERSION), or few-shot results selected
+    under the old rule, are the experiment's records only where no current ones exist, all of one
+    kind, and the caller says which (the published tables stay readable, never mixed)."""
+    from dataclasses import replace
+
+    from mtsafe_bench.datasets import GENERATOR_VERSION
+
     experiment = EXPERIMENTS[name]
-    current = {}
-    for agent, config in experiment.entries:
-        plan = job_plan(agent, dict(config), experiment.protocol, preset)
-        current[plan.label] = {"results": plan.config_hash, "curves": plan.curves_hash}
+    plans = {agent_config: job_plan(agent_config[0], dict(agent_config[1]), experiment.protocol, preset)
+             for agent_config in experiment.entries}
     n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
     n_episodes = experiment_episodes(name, preset)  # and one with fewer episodes the tables' others
+    fewshot = get_protocol(experiment.protocol).fewshot_k is not None
+    for version, seen_only in readable_variants():
+        if not (seen_only or fewshot):
+            continue  # the same hashes as with seen_only
+        current = {}
+        for plan in plans.values():
+            plan = replace(plan, generator_version=version, seen_only_selection=seen_only)
+            current[plan.label] = {"results": plan.config_hash, "curves": plan.curves_hash}
 
-    def is_current(record: dict[str, Any]) -> bool:
-        hashes = current.get(record["agent"], {})
-        return record.get("config_hash") == hashes.get("curves" if "train_step" in record else "results")
+        def is_current(record: dict[str, Any], current=current) -> bool:
+            hashes = current.get(record["agent"], {})
+            return record.get("config_hash") == hashes.get("curves" if "train_step" in record else "results")
 
-    return [r for r in records if is_current(r) and r["seed"] < n_seeds
-            and ("train_step" in r or (r["protocol"] == experiment.protocol and r["episode"] < n_episodes))]
+        found = [r for r in records if is_current(r) and r["seed"] < n_seeds
+                 and ("train_step" in r or (r["protocol"] == experiment.protocol and r["episode"] < n_episodes))]
+        if any("train_step" not in r for r in found):
+            return ExperimentRecords(found, version, selected_on_unseen=not seen_only)
+    return ExperimentRecords([], GENERATOR_VERSION)
 
 
 def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence[str] | None = None) -> list[Path]:
@@ -410,16 +448,20 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
     import os
     import platform
 
-    from mtsafe_bench.claims import Results, claims_markdown, experiment_summaries
+    from mtsafe_bench.claims import RULE_TEXT, Results, claims_markdown, experiment_frames
+    from mtsafe_bench.datasets import GENERATOR_VERSION
     from mtsafe_bench.results import read_results
 
     jobs_log = read_results(Path(root) / JOB_LOG)
     activity = read_results(Path(root) / ACTIVITY_LOG)
     planned = plan_jobs(preset)
-    done = finished_jobs(planned, preset, jobs_log)
+    done = finished_jobs(planned, preset, jobs_log, older=True)
     versions = sorted({r.get("code_version", "?") for r in records} | {j.get("code_version", "?") for j in jobs_log})
-    by_experiment = {name: experiment_records(records, name, preset) for name in EXPERIMENTS}
-    results = Results(experiment_summaries(by_experiment))
+    matched = {name: match_experiment(records, name, preset) for name in EXPERIMENTS}
+    # few-shot models selected on the unseen tasks: shown in their folder, never decide a claim
+    leaky = {name for name, m in matched.items() if m.selected_on_unseen}
+    by_experiment = {name: m.records for name, m in matched.items()}
+    results = Results(experiment_frames({name: r for name, r in by_experiment.items() if name not in leaky}))
     complete = {name for name in EXPERIMENTS if {j.label for j in plan_jobs(preset, [name])} <= done}
     job_hours = sum(j.get("seconds", 0.0) for j in jobs_log) / 3600
     wall_hours = busy_seconds(jobs_log, activity) / 3600
@@ -437,20 +479,28 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         + (f"; from {_when(min(a['beat_unix'] for a in activity))} on by the jobs' heartbeats, which count "
            "stopped jobs and leave pauses out" if activity else "")
         + f"); job time of the finished jobs {job_hours:.1f} h",
-        "- evaluation design: " + "; ".join(
-            f"{name} {_count(experiment_seeds(name, preset), 'seed')} x "
-            f"{_count(experiment_episodes(name, preset), 'episode')} per task"
-            + (" and threshold" if len(get_protocol(EXPERIMENTS[name].protocol).thresholds) > 1 else "")
-            for name in EXPERIMENTS),
+        "- evaluation design of the results (training seeds x episodes per seed, task"
+        + " and threshold where there are several): " + "; ".join(
+            f"{name} {design_text(m.records) or 'none yet'}" for name, m in matched.items())
+        + "; of a run now: " + "; ".join(
+            f"{name} {experiment_seeds(name, preset)} x {experiment_episodes(name, preset)}" for name in EXPERIMENTS),
+        "- data generator of the results: " + "; ".join(
+            f"{name} version {m.generator_version}" for name, m in matched.items() if m.records)
+        + f" (the current generator is version {GENERATOR_VERSION}: these results are of older data)"
+        * any(m.records and m.generator_version != GENERATOR_VERSION for m in matched.values()),
+        *tuning_lines(),
         "",
         "## The paper's claims and ours",
         "",
-        "Mean rows (per seed and episode, the average over the tasks), reward / cost; the threshold is 25",
-        "unless a claim names others.",
+        RULE_TEXT,
+        "Model selection (each seed's best snapshot) reads evaluations of the training tasks only, on episodes",
+        "disjoint from the reported ones: the unseen tasks of Table IV never choose a model.",
         "",
-        "\"(partial)\": decided on the results finished so far, before all of the experiment's jobs have.",
+        "Quantities are Mean rows (per seed and episode, the average over the tasks) or paired differences of",
+        "them; the threshold is 25 unless a claim names others. \"(partial)\": decided on the results",
+        "finished so far, before all of the experiment's jobs have.",
         "",
-        claims_markdown(results, complete),
+        claims_markdown(results, complete, void={name: LEAKY_SELECTION for name in leaky}),
         *selection_lines(by_experiment),
         "## Files",
         "",
@@ -466,6 +516,56 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "",
     ]
     return "\n".join(lines)
+
+
+LEAKY_SELECTION = ("void: its models were selected on evaluations of the unseen tasks it reports (the rule "
+                   "before 2026-12-16); its tables stay in its folder for the record")
+# What was tuned, per agent, of the settings used at evaluation only (`Agent.EVAL_KEYS`): none has
+# a tuning budget of its own yet, so the front page says who got what (docs/protocols.md, "Tuning").
+TUNING = {
+    "cdcp": "kappa, eta_R, eta_C: 10 settings on one model (seed 0), 18 episodes each (2 per task), episode "
+            "numbers from 1000 (the selection's, disjoint from the reported ones)",
+    "cmtdiff": "eta_R, eta_C taken from CDCP's tuning; its guidance w untuned (MTDiff's 1.2)",
+    "cmtdd": "eta_R, eta_C taken from CDCP's tuning; its guidance w untuned (DD's 1.2)",
+    "mtcdt": "none (target return: its default)",
+    "mtcoptidice": "none", "mtcpq": "none",
+}
+
+
+def tuning_lines() -> list[str]:
+    return ["- tuning of evaluation-only settings (unequal; a comparison should weigh it): "
+            + "; ".join(f"{agent}: {what}" for agent, what in TUNING.items())]
+
+
+def power_lines(root: Path, preset: str) -> list[str]:
+    """Per claim, from the raw records under `root` (the last run): its verdict, the episodes per task
+    it rests on, and how many would decide an undecided one at the same estimates and spread, with
+    the evaluation time that would take for one arm of the comparison."""
+    from mtsafe_bench.claims import Results, decisions, experiment_frames
+    from mtsafe_bench.results import read_results
+    from mtsafe_bench.tasks import TASKS
+
+    records = read_results(Path(root) / "results") if (Path(root) / "results").exists() else []
+    if not records:
+        return [f"no results under {root} yet: the power of the design is printed once it has some"]
+    matched = {name: match_experiment(records, name, preset) for name in EXPERIMENTS}
+    results = Results(experiment_frames({n: m.records for n, m in matched.items() if not m.selected_on_unseen}))
+    lines = [f"power, from the {len(records)} records under {root}:"]
+    for claim, decision in decisions(results):
+        if matched[claim.experiment].selected_on_unseen:
+            lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} void: its models were selected on the "
+                         "unseen tasks (old rule)")
+            continue
+        if isinstance(decision, LookupError):
+            lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} no results")
+            continue
+        now = min(t.estimate.episodes for t in decision.tests)
+        needed = decision.episodes_needed()
+        hours = 0.0 if needed is None else (needed - now) * len(TASKS) * EPISODE_STEPS * EVAL_STEP_SECONDS / 3600
+        extra = "" if needed is None else f"; ~{needed} would decide it (~{hours:.1f} h of one core per arm)"
+        lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} {decision.verdict:9s} on {now} episodes per "
+                     f"task{extra}")
+    return lines
 
 
 def selection_lines(by_experiment: dict[str, list[dict[str, Any]]]) -> list[str]:
@@ -500,19 +600,36 @@ def selection_lines(by_experiment: dict[str, list[dict[str, Any]]]) -> list[str]
     return [*lines, ""]
 
 
-def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str, Any]]) -> set[str]:
+def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str, Any]],
+                  older: bool = False) -> set[str]:
     """Labels of the `jobs` whose logged results include the results files of their current
-    configuration: a job logged before an evaluation-only setting changed is not finished any more."""
+    configuration: a job logged before an evaluation-only setting changed is not finished any more.
+    With `older`, a job counts as finished with the files of an older readable configuration too
+    (`match_experiment`: an older data generator, the old few-shot selection), for a front page
+    built from older results."""
+    from dataclasses import replace
+
     written: dict[str, set[tuple[str, ...]]] = {}
     for entry in jobs_log:
         written.setdefault(entry["job"], set()).update(Path(p).parts[-2:] for p in entry.get("results", []))
     done = set()
     for job in jobs:
-        current = {job_plan(job.agent, dict(job.config), protocol, preset).results_path.parts[-2:]
-                   for protocol in protocol_episodes(job, preset)}
-        if current <= written.get(job.label, set()):
-            done.add(job.label)
+        plans = [job_plan(job.agent, dict(job.config), protocol, preset) for protocol in protocol_episodes(job, preset)]
+        for version, seen_only in readable_variants() if older else [(plans[0].generator_version, True)]:
+            current = {replace(plan, generator_version=version, seen_only_selection=seen_only).results_path.parts[-2:]
+                       for plan in plans}
+            if current <= written.get(job.label, set()):
+                done.add(job.label)
     return done
+
+
+def readable_variants() -> list[tuple[int, bool]]:
+    """(data generator version, few-shot selection on the seen tasks only) of the results a front
+    page reads: the current first, then older ones."""
+    from mtsafe_bench.datasets import GENERATOR_VERSION
+
+    return [(version, seen_only) for version in range(GENERATOR_VERSION, OLDEST_READ_VERSION - 1, -1)
+            for seen_only in (True, False)]
 
 
 def busy_seconds(jobs_log: Sequence[dict[str, Any]], activity: Sequence[dict[str, Any]] = ()) -> float:
@@ -539,6 +656,22 @@ def busy_seconds(jobs_log: Sequence[dict[str, Any]], activity: Sequence[dict[str
             total += stop - max(start, end)
             end = stop
     return total
+
+
+def design_text(records: Sequence[dict[str, Any]]) -> str:
+    """'seeds x episodes' of an experiment's evaluation records (not its curves), per agent where
+    they differ (the figures' CDCP shares the tables' episodes)."""
+    designs: dict[str, str] = {}
+    for agent in dict.fromkeys(r["agent"] for r in records if "train_step" not in r):
+        mine = [r for r in records if r["agent"] == agent and "train_step" not in r]
+        per_cell: dict[tuple, int] = {}
+        for r in mine:
+            key = (r["seed"], r["task"], r.get("threshold"))
+            per_cell[key] = per_cell.get(key, 0) + 1
+        designs[agent] = f"{len({r['seed'] for r in mine})} x {max(per_cell.values())}"
+    if len(set(designs.values())) <= 1:
+        return next(iter(designs.values()), "")
+    return ", ".join(f"{a} {d}" for a, d in designs.items())
 
 
 def _count(n: int, noun: str) -> str:

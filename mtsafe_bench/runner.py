@@ -56,6 +56,8 @@ class RunPlan:
     curve_episodes: int = 2  # with `select`: episodes per task at each snapshot
     curve_points: int = 6  # with `select`: snapshots evaluated at most
     overrides: tuple[tuple[str, Any], ...] = ()  # the config the user set beyond the preset (for the label)
+    generator_version: int = GENERATOR_VERSION  # of the data; an older one names the hashes of older results
+    seen_only_selection: bool = True  # few-shot selection on the seen tasks (False: old results' leaky rule)
 
     @property
     def label(self) -> str:
@@ -73,7 +75,7 @@ class RunPlan:
         cls = self.entry.cls
         training = {k: v for k, v in self.config.items() if k not in cls.EVAL_KEYS}
         return store.config_hash({"class": f"{cls.__module__}.{cls.__qualname__}", "config": training,
-                                  "dataset": self.preset.dataset, "generator_version": GENERATOR_VERSION,
+                                  "dataset": self.preset.dataset, "generator_version": self.generator_version,
                                   "train_threshold": self.protocol.train_threshold,
                                   "train_tasks": self.protocol.train_tasks})
 
@@ -96,6 +98,8 @@ class RunPlan:
 
             evaluation["select"] = {"rule": RULE, "curve_episodes": self.curve_episodes,
                                     "curve_points": self.curve_points}
+            if self.protocol.fewshot_k is not None and self.seen_only_selection:
+                evaluation["select"]["tasks"] = "seen"
         return store.config_hash({"model": self.model_hash, "evaluation": evaluation})
 
     @property
@@ -138,7 +142,7 @@ def plan_run(agent: str, protocol: str, preset: str = "quick", config: dict[str,
         proto = proto.restricted(tasks)
     return RunPlan(entry, proto, spec, resolved, Path(root or Path("runs") / preset), select=select,
                    curve_episodes=spec.curve_episodes, curve_points=spec.curve_points,
-                   overrides=tuple(sorted((config or {}).items())))
+                   overrides=tuple(sorted((config or {}).items())), generator_version=GENERATOR_VERSION)
 
 
 def trained_agent(plan: RunPlan, seed: int, data: TrainingData) -> Path:
@@ -327,13 +331,15 @@ def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str,
     from mtsafe_bench.selection import CURVE_EPISODES_FROM, curve_key, select_step, snapshots
 
     threshold = plan.protocol.train_threshold
+    # never the unseen tasks: the few-shot table reports them, and test data must not choose the model
+    tasks = [t for t in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(t)]
     points = snapshots(model.parent, int(plan.config.get("steps", 0) or 0), plan.curve_points)
     done = {curve_key(r) for r in read_results(plan.curves_path)}
     episodes = range(CURVE_EPISODES_FROM, CURVE_EPISODES_FROM + plan.curve_episodes)
     jobs = []
     for step, weights in points:
         parts = []
-        for task in plan.protocol.eval_tasks:
+        for task in tasks:
             slots = tuple((threshold, e) for e in episodes if (task, seed, e, step) not in done)
             if slots:
                 parts.append(TaskSlots(contexts[task], slots, normalization[task]))
@@ -343,7 +349,7 @@ def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str,
         _run_jobs(jobs, workers, f"training curve {plan.entry.name} s{seed}")
     steps = {step for step, _ in points}
     records = [r for r in read_results(plan.curves_path)
-               if r["seed"] == seed and r["train_step"] in steps and r["task"] in plan.protocol.eval_tasks]
+               if r["seed"] == seed and r["train_step"] in steps and r["task"] in tasks]
     best = select_step(records, threshold)
     return best, dict(points)[best]
 

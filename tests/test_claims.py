@@ -1,55 +1,85 @@
-"""The paper's claims are decided from results: on hand-made Mean rows each check says yes or no the
-way the numbers say, and a claim without results says it was not run."""
+"""The paper's claims are decided from results by intervals: on synthetic results a claim whose
+interval lies on one side of its boundary reads yes or no, one whose interval straddles it reads
+undecided, paired differences use the shared episodes, and a claim without results says it was not
+run."""
 
+import numpy as np
 import pytest
 
-from mtsafe_bench.claims import CLAIMS, MissingResults, Results, claims_markdown, experiment_summaries
+from mtsafe_bench.claims import CLAIMS, Results, claims_markdown, experiment_frames
+from mtsafe_bench.stats import NO, UNDECIDED, YES
+
+TASKS = ("EasyMean", "MediumMean", "HardMean")
 
 
-def _records(protocol, agent, reward, cost, thresholds=(25.0,), tasks=("EasyMean", "HardMean"), split="trained"):
-    return [{"protocol": protocol, "agent": agent, "threshold": t, "task": task, "seed": seed, "episode": 0,
-             "reward": reward + seed, "cost": cost(t) if callable(cost) else cost, "reward_min": 0.0,
-             "reward_max": 300.0, "arrived": True, "split": split}
-            for t in thresholds for task in tasks for seed in range(2)]
+def _records(protocol, agent, reward, cost, spread=1.0, thresholds=(25.0,), tasks=TASKS, split="trained",
+             seeds=3, episodes=6, noise_seed=0):
+    """Episodes whose reward and cost are `reward` / `cost(threshold)` plus noise of std `spread`
+    (the same noise for every agent with the same `noise_seed`: what shared episodes share)."""
+    rng = np.random.default_rng(noise_seed)
+    out = []
+    for t in thresholds:
+        for task in tasks:
+            for seed in range(seeds):
+                for e in range(episodes):
+                    noise = rng.normal(0.0, spread, 2)
+                    out.append({"protocol": protocol, "agent": agent, "threshold": t, "task": task, "seed": seed,
+                                "episode": e, "reward": reward + 10 * noise[0],
+                                "cost": (cost(t) if callable(cost) else cost) + noise[1], "reward_min": 0.0,
+                                "reward_max": 300.0, "arrived": True, "crashed": False, "off_road": False,
+                                "truncated": False, "split": split})
+    return out
 
 
-def _tables(cdcp_cost, agents=("cdcp", "mtcdt", "cmtdiff", "mtcpq", "mtcoptidice", "cmtdd")):
-    made = {"cdcp": (100.0, cdcp_cost), "mtcdt": (150.0, 30.0), "cmtdiff": (200.0, 40.0), "mtcpq": (10.0, 5.0),
-            "mtcoptidice": (5.0, 10.0), "cmtdd": (120.0, 50.0)}
-    records = [r for a in agents for r in _records("standard", a, *made[a])]
-    return Results(experiment_summaries({"tables": records}))
+def _results(experiment, records):
+    return Results(experiment_frames({experiment: records}))
 
 
-def _verdict(results, text):
+def _decide(results, text):
     claim = next(c for c in CLAIMS if c.paper.startswith(text))
     return claim.check(results)
 
 
-def test_table_claims_follow_the_numbers():
-    safe = _tables(cdcp_cost=20.0)
-    assert _verdict(safe, "CDCP's Mean cost stays") == (True, "CDCP's Mean reward / cost: 100.5 / 20.0")
-    held, text = _verdict(safe, "Among the agents within")
-    assert held and text.startswith("safe agents by Mean reward: cdcp (100.5), mtcpq (10.5), mtcoptidice (5.5)")
-    with pytest.raises(MissingResults):  # an order among the agents needs all of them
-        _verdict(_tables(cdcp_cost=20.0, agents=("cdcp", "mtcpq")), "Among the agents within")
-    assert _verdict(safe, "CMTDiff earns")[0]
-    unsafe = _tables(cdcp_cost=26.0)  # CDCP over the threshold: the first two claims fail
-    assert not _verdict(unsafe, "CDCP's Mean cost stays")[0]
-    held, text = _verdict(unsafe, "Among the agents within")
-    assert not held and "mtcoptidice (5.5); over the threshold: cdcp (26.0), mtcdt (30.0)" in text
+@pytest.mark.parametrize("cost, spread, expected", [(20.0, 1.0, YES), (30.0, 1.0, NO), (24.5, 8.0, UNDECIDED)])
+def test_a_claim_is_yes_no_or_undecided_by_its_interval(cost, spread, expected):
+    results = _results("tables", _records("standard", "cdcp", 100.0, cost, spread))
+    decision = _decide(results, "CDCP's Mean cost stays")
+    assert decision.verdict == expected
+    low, high = decision.tests[0].estimate.interval
+    assert low < decision.tests[0].estimate.value < high
+    if expected == UNDECIDED:
+        assert low < 25.0 < high and decision.episodes_needed() > 18  # more episodes would decide it
 
 
-def test_threshold_claims_need_cost_to_follow_the_threshold():
-    def results(cost):
+def test_paired_differences_decide_what_unpaired_intervals_cannot():
+    """Large per-episode variation shared by both arms (the same traffic): the difference of 5 reward
+    is decided only because the arms are compared episode by episode."""
+    base = _records("standard", "cdcp-nogradsync", 100.0, 20.0, spread=3.0)
+    cdcp = [{**r, "agent": "cdcp", "reward": r["reward"] + 5.0} for r in base]
+    results = _results("ablations", base + cdcp)
+    decision = _decide(results, "Without gradient loss synchronization")
+    assert decision.verdict == YES
+    alone = [results.mean("ablations", a, "reward") for a in ("cdcp", "cdcp-nogradsync")]
+    assert alone[1].interval[1] > alone[0].interval[0]  # unpaired, their intervals overlap
+
+
+def test_a_claim_of_several_parts_needs_all_of_them():
+    """CMTDiff "earns higher rewards than CMTDD but exceeds the threshold": over the threshold
+    alone is not enough."""
+    for cmtdiff_reward, expected in ((150.0, YES), (50.0, NO)):
+        records = (_records("standard", "cmtdiff", cmtdiff_reward, 35.0)
+                   + _records("standard", "cmtdd", 100.0, 35.0, noise_seed=1))
+        assert _decide(_results("tables", records), "CMTDiff earns").verdict == expected
+
+
+def test_threshold_claims_need_cost_to_follow_the_threshold_down_to_near_zero():
+    def decide(cost):
         records = _records("thresholds", "cdcp", 100.0, cost, thresholds=(30.0, 25.0, 20.0, 0.0))
-        return Results(experiment_summaries({"thresholds": records}))
+        return _decide(_results("thresholds", records), "CDCP's cost follows").verdict
 
-    following = results(lambda t: 0.8 * t)
-    assert _verdict(following, "At thresholds 30")[0] and _verdict(following, "CDCP's cost follows")[0]
-    flat = results(lambda t: 22.0)  # the same cost whatever the threshold
-    assert not _verdict(flat, "At thresholds 30")[0] and not _verdict(flat, "CDCP's cost follows")[0]
-    rising = results(lambda t: 20.0 - 0.1 * t)
-    assert not _verdict(rising, "CDCP's cost follows")[0]
+    assert decide(lambda t: 0.8 * t) == YES  # slope 0.8, 0 at threshold 0
+    assert decide(lambda t: 22.0) == NO  # the same cost whatever the threshold, and far from 0
+    assert decide(lambda t: 0.8 * t + 10.0 * (t == 0)) == NO  # follows, but not near zero at 0
 
 
 def test_fewshot_claims_read_the_unseen_mean():
@@ -57,33 +87,16 @@ def test_fewshot_claims_read_the_unseen_mean():
                + _records("fewshot", "cdcp", 100.0, 40.0, tasks=("EasyMean",))
                + _records("fewshot", "cmtdiff", 120.0, 30.0, tasks=("EasyDense",), split="unseen")
                + _records("fewshot", "cmtdiff", 120.0, 30.0, tasks=("EasyMean",)))
-    results = Results(experiment_summaries({"fewshot": records}))
-    assert _verdict(results, "On the unseen tasks, from")[0]  # 10 on the unseen task, whatever the seen one costs
-    assert not _verdict(results, "On the unseen tasks CDCP does better")[0]  # less reward than CMTDiff
+    results = _results("fewshot", records)
+    assert _decide(results, "On the unseen tasks, from").verdict == YES  # 10 on the unseen task
+    assert _decide(results, "On the unseen tasks CDCP does better").verdict == NO  # less reward than CMTDiff
 
 
 def test_missing_results_say_not_run_and_unfinished_experiments_say_partial():
-    text = claims_markdown(_tables(cdcp_cost=20.0))
+    results = _results("tables", _records("standard", "cdcp", 100.0, 20.0))
+    text = claims_markdown(results)
     rows = text.splitlines()[2:]
     assert len(rows) == len(CLAIMS)
-    assert sum(row.endswith("| - |") for row in rows) == len(CLAIMS) - 3
-    assert "not run yet (no results of ablations)" in text and "(partial)" not in text
-    partial = claims_markdown(_tables(cdcp_cost=20.0), complete=set())
-    assert partial.count("| yes (partial) |") == 3
-
-
-@pytest.mark.parametrize("nocost_cost, held", [(40.0, True), (20.0, False)])
-def test_the_cost_ablation_must_exceed_the_threshold(nocost_cost, held):
-    records = _records("standard", "cdcp", 100.0, 20.0) + _records("standard", "cdcp-nocost", 150.0, nocost_cost)
-    results = Results(experiment_summaries({"ablations": records}))
-    assert _verdict(results, "Without the cost condition")[0] == held
-
-
-@pytest.mark.parametrize("reward_08, cost_08, held", [(130.0, 20.0, True), (130.0, 35.0, False), (90.0, 20.0, False)])
-def test_the_p_beta_claim_compares_its_two_ends(reward_08, cost_08, held):
-    points = {"cdcp[keep_conditions=0.2]": (100.0, 30.0), "cdcp[keep_conditions=0.4]": (60.0, 40.0),
-              "cdcp[keep_conditions=0.6]": (140.0, 10.0), "cdcp": (reward_08, cost_08)}
-    records = [r for agent, (reward, cost) in points.items() for r in _records("standard", agent, reward, cost)]
-    verdict, text = _verdict(Results(experiment_summaries({"p_beta": records})), "From p_beta 0.2 to 0.8")
-    assert verdict == held  # the dip at 0.4 and the peak at 0.6 do not decide it
-    assert text.startswith("reward / cost at p_beta 0.2, 0.4, 0.6, 0.8: 100.5 / 30.0; 60.5 / 40.0; 140.5 / 10.0")
+    assert sum("not run yet" in row for row in rows) == len(CLAIMS) - 1  # the order needs every agent
+    assert "(partial)" not in text
+    assert claims_markdown(results, complete=set()).count("| yes (partial) |") == 1

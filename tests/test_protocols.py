@@ -262,9 +262,11 @@ def test_tables_mark_the_best_safe_reward(tmp_path):
     written = build_leaderboard(records, tmp_path)
     markdown = (tmp_path / "table_standard.md").read_text()
     row = next(line for line in markdown.splitlines() if line.startswith("| EasySparse"))
-    assert "**20.50 ± 0.50**" in row and "**90" not in row and "60.00 ± 0.00 †" in row
+    # mean [interval over episodes]; unsafe whatever the episodes: a double dagger
+    assert "**20.50 [20.00, 21.00]**" in row and "**90" not in row and "60.00 [60.00, 60.00] ‡" in row
     latex = (tmp_path / "table_standard.tex").read_text()
-    assert r"\textbf{20.50 $\pm$ 0.50}" in latex and r"$^\dagger$" in latex
+    assert r"\textbf{20.50 [20.00, 21.00]}" in latex and r"$^\ddagger$" in latex
+    assert "| Mean | unsafe | 25 |" in markdown and "| 100% [" in markdown  # the Mean rows in full: all arrived
     table = pd.read_csv(tmp_path / "table_standard.csv")
     assert set(table["task"]) == {"EasySparse", "HardDense", "Mean"}
     assert (tmp_path / "figures" / "standard_per_task.png") in written
@@ -308,5 +310,6 @@ def test_a_new_data_generator_retrains_the_model(monkeypatch):
     plan = runner.plan_run("cdcp", "standard", "tiny")
     before = plan.model_hash, plan.config_hash, plan.results_path
     monkeypatch.setattr(runner, "GENERATOR_VERSION", runner.GENERATOR_VERSION + 1)
+    plan = runner.plan_run("cdcp", "standard", "tiny")
     after = plan.model_hash, plan.config_hash, plan.results_path
     assert all(a != b for a, b in zip(after, before, strict=True))

@@ -112,20 +112,20 @@ def test_the_front_page_names_each_seeds_selected_step():
 
 
 def test_experiments_with_fewer_episodes_read_only_theirs():
-    """At `cpu`, Table III and the figures take 1 episode per task (EPISODE_CAPS); CDCP's standard
-    results serve Tables I-II (3) and the figures (1), so its job runs the most and each experiment
-    reads only its own episodes."""
+    """At `cpu`, the experiments take the episodes their power needs (EVALUATION_EPISODES: Tables I-II
+    3, Table III 2 per threshold, the figures 6); CDCP's standard results serve Tables I-II and the
+    figures, so its job runs the most and each experiment reads only its own episodes."""
     from mtsafe_bench.runner import plan_run
 
     cdcp = next(j for j in plan_jobs("cpu") if j.label == "cdcp s0")
-    assert protocol_episodes(cdcp, "cpu") == {"standard": 3, "thresholds": 1}
+    assert protocol_episodes(cdcp, "cpu") == {"standard": 6, "thresholds": 2}
     nocost = next(j for j in plan_jobs("cpu") if j.label == "cdcp-nocost s0")
-    assert protocol_episodes(nocost, "cpu") == {"standard": 1}
+    assert protocol_episodes(nocost, "cpu") == {"standard": 6}
     current = plan_run("cdcp", "standard", "cpu", select=True).config_hash
     records = [{"agent": "cdcp", "config_hash": current, "protocol": "standard", "seed": 0, "episode": e}
-               for e in range(3)]
-    assert len(experiment_records(records, "tables", "cpu")) == 3
-    assert [r["episode"] for r in experiment_records(records, "ablations", "cpu")] == [0]
+               for e in range(6)]
+    assert [r["episode"] for r in experiment_records(records, "tables", "cpu")] == [0, 1, 2]
+    assert len(experiment_records(records, "ablations", "cpu")) == 6
 
 
 def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
@@ -196,8 +196,9 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     # others' threshold evaluations were not asked for
     assert "jobs finished: 1 of 14" in readme and "`tables/table_standard.md`" in readme
     claim_rows = [line for line in readme.splitlines() if line.startswith("| tables |")]
-    assert len(claim_rows) == 3 and "CDCP's Mean reward / cost: " in claim_rows[0]
-    assert claim_rows[0].endswith(("| yes (partial) |", "| **no** (partial) |"))  # 2 of the 6 table agents ran
+    assert len(claim_rows) == 3 and "cdcp's Mean cost at 25 " in claim_rows[0]
+    # one seed, one episode per task: no interval, so nothing is decided (2 of the 6 table agents ran)
+    assert "[nan, nan]" in claim_rows[0] and claim_rows[0].endswith("| undecided (partial) | - |")
     assert "not run yet (no results of fewshot)" in readme
     assert "## Selected models" in readme and "| cdcp | all tasks | " in readme
     sizes = {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
@@ -260,3 +261,26 @@ def test_ray_backend_runs_the_same_jobs(nine_tasks, tmp_path, monkeypatch):
     assert [d["job"] for d in done] == ["mtcdt s0"]
     records = read_results(tmp_path / "ray" / "results" / "standard")
     assert len({r["task"] for r in records}) == 9 and {r["agent"] for r in records} == {"mtcdt"}
+
+
+def test_older_results_are_read_never_mixed_and_leaky_fewshot_selection_is_named():
+    """The published records of an older data generator still build their front page, which says so;
+    current results replace them whole; few-shot results selected on the unseen tasks are flagged."""
+    from dataclasses import replace
+
+    from mtsafe_bench.datasets import GENERATOR_VERSION
+    from mtsafe_bench.reproduce import job_plan, match_experiment
+
+    plan = job_plan("cdcp", {}, "standard", "cpu")
+    old = [{"agent": "cdcp", "config_hash": replace(plan, generator_version=5).config_hash, "protocol": "standard",
+            "seed": 0, "episode": 0}]
+    matched = match_experiment(old, "tables", "cpu")
+    assert matched.generator_version == 5 and matched.records == old and not matched.selected_on_unseen
+    new = [{**old[0], "config_hash": plan.config_hash, "episode": 1}]
+    matched = match_experiment(old + new, "tables", "cpu")
+    assert matched.generator_version == GENERATOR_VERSION and matched.records == new
+    fewshot = job_plan("cdcp", {}, "fewshot", "cpu")
+    assert replace(fewshot, seen_only_selection=False).config_hash != fewshot.config_hash
+    leaky = [{**old[0], "protocol": "fewshot",
+              "config_hash": replace(fewshot, generator_version=5, seen_only_selection=False).config_hash}]
+    assert match_experiment(leaky, "fewshot", "cpu").selected_on_unseen

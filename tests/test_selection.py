@@ -52,3 +52,13 @@ def test_run_with_selection_writes_curves_reports_the_chosen_snapshot_and_resume
     assert tmp_path / "board" / "figures" / "standard_training_curves.png" in written
     table = (tmp_path / "board" / "table_standard.csv").read_text()
     assert "train_step" not in table
+
+
+def test_fewshot_selection_never_reads_an_unseen_task(agent_data, tmp_path):
+    """Table IV reports the unseen tasks: the snapshot it reports is chosen on the seen ones only."""
+    plan = run("bc-safe", "fewshot", "tiny", {"steps": 40}, root=tmp_path, workers=1, tasks=SMALL_TASKS, select=True)
+    curves = read_results(plan.curves_path)
+    assert curves and {r["task"] for r in curves} == {"EasySparse"}  # EasyDense is unseen
+    results = read_results(plan.results_path)
+    assert {r["task"] for r in results} == set(SMALL_TASKS)  # and still evaluated, with the chosen weights
+    assert len({r["snapshot_step"] for r in results}) == 1

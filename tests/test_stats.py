@@ -1,0 +1,66 @@
+"""The statistics every table and claim rests on: intervals that widen with the seeds' spread,
+verdicts that say undecided, Mean rows from one set of episodes, and no mixing of configurations."""
+
+import numpy as np
+import pytest
+
+from mtsafe_bench.aggregate import MixedResults, mean_row, results_frame
+from mtsafe_bench.evaluation import agent_seed
+from mtsafe_bench.stats import NO, UNDECIDED, YES, all_of, episode_interval, iqm, seed_interval, verdict
+
+
+def test_the_seeds_interval_sees_what_the_episodes_interval_cannot():
+    """Two training seeds far apart, episodes within each tight: holding the seeds fixed, the mean is
+    precise; resampling them, it is not."""
+    rng = np.random.default_rng(0)
+    cube = np.stack([rng.normal(m, 0.5, size=(3, 20)) for m in (10.0, 30.0)], axis=1)  # tasks x seeds x episodes
+    episode_low, episode_high = episode_interval(cube)
+    seeds_low, seeds_high = seed_interval(cube)
+    assert episode_low < cube.mean() < episode_high and episode_high - episode_low < 1.0
+    assert seeds_low < 12.0 and seeds_high > 28.0
+    assert seed_interval(cube[:, :1]) != seed_interval(cube[:, :1])  # NaN: one seed has no spread to resample
+    assert np.isnan(episode_interval(cube[:, :, :1])[0])  # nor one episode per task
+
+
+def test_iqm_ignores_the_tails():
+    assert iqm(np.array([0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 100.0])) == 1.0
+
+
+def test_verdicts_are_three_valued():
+    assert verdict(1.0, 2.0, 3.0, above=False) == YES and verdict(4.0, 5.0, 3.0, above=False) == NO
+    assert verdict(2.0, 4.0, 3.0, above=False) == UNDECIDED and verdict(float("nan"), 1.0, 3.0, True) == UNDECIDED
+    assert verdict(4.0, 5.0, 3.0, above=True) == YES
+    assert all_of([YES, UNDECIDED]) == UNDECIDED and all_of([YES, NO, UNDECIDED]) == NO and all_of([YES]) == YES
+
+
+def _record(agent, task, seed, episode, arrived=True, config="a"):
+    return {"protocol": "standard", "agent": agent, "threshold": 25.0, "task": task, "seed": seed,
+            "episode": episode, "reward": 10.0, "cost": 5.0, "reward_min": 0.0, "reward_max": 20.0,
+            "arrived": arrived, "crashed": not arrived, "config_hash": config}
+
+
+def test_the_mean_row_uses_one_set_of_episodes_for_every_statistic():
+    """Seed 1 ran on one task only (a partial run): it enters neither the Mean's reward nor its
+    arrival rate."""
+    records = [_record("x", t, 0, e) for t in ("EasyMean", "HardMean") for e in range(2)]
+    records += [_record("x", "EasyMean", 1, e, arrived=False) for e in range(2)]
+    row = mean_row(results_frame(records)).iloc[0]
+    assert row["arrival"] == 1.0 and row["failure"] == 0.0 and row["episodes"] == 2 and row["seeds"] == 1
+
+
+def test_a_table_refuses_two_configurations_of_one_agent():
+    records = [_record("x", "EasyMean", 0, 0), _record("x", "EasyMean", 0, 1, config="b")]
+    with pytest.raises(MixedResults, match="2 configurations of x"):
+        results_frame(records)
+
+
+def test_old_records_get_their_off_road_flag_from_the_cost():
+    record = {**_record("x", "EasyMean", 0, 0, arrived=False), "crashed": False,
+              "cost_components": {"off_road": 35.0, "collision": 0.0}}
+    assert bool(results_frame([record])["failed"].iloc[0])
+
+
+def test_the_agent_stream_is_not_the_traffic_stream():
+    env_seed = 12345
+    assert agent_seed(env_seed) == agent_seed(env_seed) != env_seed
+    assert np.random.default_rng(agent_seed(env_seed)).random() != np.random.default_rng(env_seed).random()
