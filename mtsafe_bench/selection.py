@@ -2,7 +2,8 @@
 seed", chosen from the periodic evaluations of its training curves.
 
 For each training seed, every snapshot the trainer kept (`agents/common/trainer.py`, one per
-checkpoint) and the finished model are evaluated on all evaluation tasks at the training threshold,
+checkpoint) and the finished model are evaluated on the evaluation tasks it was trained on (never a
+few-shot protocol's unseen tasks, which its table reports) at the training threshold,
 `curve_episodes` episodes per task, on episode seeds disjoint from the reported evaluation's. Those
 results are the training curves (records with a `train_step`). The rule, the same for every agent:
 among the snapshots whose mean cost over the tasks is within the threshold, the one with the
