@@ -13,14 +13,14 @@ from typing import Any
 
 import numpy as np
 import torch
+from mtsafe_agents.common.data import MultiTaskTransitions
+from mtsafe_agents.common.networks import Normalizer, TaskEncoder, mlp
+from mtsafe_agents.common.torch_agent import TorchAgent, adam
+from mtsafe_agents.common.trainer import train
 from torch import nn
 
-from agents.common.data import MultiTaskTransitions
-from agents.common.networks import Normalizer, TaskEncoder, mlp
-from agents.common.torch_agent import TorchAgent, adam
-from agents.common.trainer import train
-from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
-from mtsafe_bench.registry import register_agent
+from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.eval.registry import register_agent
 
 _BASE = {"hidden": 256, "layers": 3, "task_dim": 16, "lr": 1e-3, "batch_size": 256, "steps": 3000,
          "checkpoint_every": 1000, "device": "cpu"}

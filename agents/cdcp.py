@@ -18,12 +18,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+from mtsafe_agents.common.diffusion import Guidance
+from mtsafe_agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
+from mtsafe_agents.common.torch_agent import adam
 from torch import nn
 
-from agents.common.diffusion import Guidance
-from agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
-from agents.common.torch_agent import adam
-from mtsafe_bench.registry import register_agent
+from mtsafe_bench.eval.registry import register_agent
 
 
 @dataclass(frozen=True)
@@ -93,8 +93,8 @@ class CDCPAgent(DiffusionPlanner):
     """CDCP: conditional diffusion over action sequences with text + trajectory prompts."""
 
     EVAL_KEYS = PLANNER_EVAL_KEYS
-    # at the CPU presets the current state also enters every action token (docs/agents.md, "Second round"),
-    # and Eq. 03's kappa is 1.5: the cost condition then holds the planner back ("Fifth round")
+    # at the CPU presets the current state also enters every action token (docs/agents.md, "State in every
+    # action token"), and Eq. 03's kappa is 1.5: the cost condition then holds the planner back ("Why eta_R ...")
     PRESETS = planner_presets(PAPER, {"cpu": {**_SYNC_LR, "state_in_actions": True, "guidance_scale": 1.5},
                                       "quick": {**_SYNC_LR, "state_in_actions": True, "guidance_scale": 1.5},
                                       "tiny": {"gradsync_lr": 2e-3}})

@@ -10,8 +10,9 @@ with all-or-none condition dropout.
 
 from __future__ import annotations
 
-from agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
-from mtsafe_bench.registry import register_agent
+from mtsafe_agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
+
+from mtsafe_bench.eval.registry import register_agent
 
 # paper: MTDiff's published K = 200 and 0.25 condition dropout; the backbone and widths of the CDCP
 # paper's table (MTDiff's own GPT-2 is of the same size class), prompts of chi = 20 pairs

@@ -22,17 +22,17 @@ from typing import Any
 
 import numpy as np
 import torch
+from mtsafe_agents.common.baselines import task_indices
+from mtsafe_agents.common.networks import Normalizer, TanhGaussian, TanhGaussianHead, TaskEncoder
+from mtsafe_agents.common.sequences import discounted_to_go
+from mtsafe_agents.common.torch_agent import TorchAgent, adam
+from mtsafe_agents.common.trainer import train
 from torch import nn
 from transformers import GPT2Config, GPT2Model
 
-from agents.common.baselines import task_indices
-from agents.common.networks import Normalizer, TanhGaussian, TanhGaussianHead, TaskEncoder
-from agents.common.sequences import discounted_to_go
-from agents.common.torch_agent import TorchAgent, adam
-from agents.common.trainer import train
-from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
-from mtsafe_bench.registry import register_agent
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.eval.registry import register_agent
+from mtsafe_bench.sim.tasks import get_task
 
 # `paper`: OSRL's CDT defaults for its MetaDrive tasks (the public reference of the paper's baselines)
 PAPER = {

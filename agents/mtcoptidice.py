@@ -18,16 +18,16 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from mtsafe_agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
+from mtsafe_agents.common.data import InitialStates, MultiTaskTransitions
+from mtsafe_agents.common.networks import GaussianPolicy, Normalizer, TaskMLP
+from mtsafe_agents.common.torch_agent import adam
+from mtsafe_agents.common.trainer import train
 from torch import nn
 from torch.nn import functional as F
 
-from agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
-from agents.common.data import InitialStates, MultiTaskTransitions
-from agents.common.networks import GaussianPolicy, Normalizer, TaskMLP
-from agents.common.torch_agent import adam
-from agents.common.trainer import train
-from mtsafe_bench.agent import TrainingData
-from mtsafe_bench.registry import register_agent
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.registry import register_agent
 
 # `paper`: OSRL's COptiDICE defaults (the public reference of the paper's baselines)
 PAPER = {

@@ -6,7 +6,7 @@ embedding concatenated to the observation of every network (the paper's "Baselin
 - The cost critic ensemble is fitted to its Bellman target and pushed up on those OOD actions with a
   dual variable alpha per task, until they exceed `ood_threshold_scale` x the per-step threshold.
 - The reward critic's backup and the actor's objective count Q_r only where the cost critic is
-  within the per-step threshold (`agents.common.baselines.discounted_budget`, one per task).
+  within the per-step threshold (`mtsafe_agents.common.baselines.discounted_budget`, one per task).
 - Soft target updates of both critic ensembles. Equations and deviations: docs/agents.md.
 """
 
@@ -19,15 +19,15 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from mtsafe_agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
+from mtsafe_agents.common.data import MultiTaskTransitions
+from mtsafe_agents.common.networks import CriticEnsemble, GaussianPolicy, Normalizer, TaskMLP
+from mtsafe_agents.common.torch_agent import adam
+from mtsafe_agents.common.trainer import train
 from torch import nn
 
-from agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
-from agents.common.data import MultiTaskTransitions
-from agents.common.networks import CriticEnsemble, GaussianPolicy, Normalizer, TaskMLP
-from agents.common.torch_agent import adam
-from agents.common.trainer import train
-from mtsafe_bench.agent import TrainingData
-from mtsafe_bench.registry import register_agent
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.registry import register_agent
 
 # `paper`: OSRL's CPQ defaults for its MetaDrive tasks (200k steps) - the public reference the paper's
 # baselines build on

@@ -10,15 +10,13 @@ from typing import Any
 
 import numpy as np
 
-from mtsafe_bench.agent import Agent, AgentError, TaskContext
-from mtsafe_bench.datasets.store import atomic_write
-from mtsafe_bench.registry import register_agent
+from mtsafe_bench.common.files import atomic_write
+from mtsafe_bench.eval.agent import Agent, AgentError, TaskContext
+from mtsafe_bench.eval.registry import register_agent
 
 
 class UntrainedAgent(Agent):
     """An agent whose whole state is its config: save/load write and read it as JSON."""
-
-    needs_training = False
 
     def save(self, path: Path) -> None:
         payload = {"agent": self.name, "config": self.config, "preset": self.preset, "seed": self.seed}
@@ -58,7 +56,7 @@ class BehaviorAgent(UntrainedAgent):
 
     def reset(self, contexts: Sequence[TaskContext]) -> None:
         from mtsafe_bench.datasets.collection import EXPERT_POLICY
-        from mtsafe_bench.drivers import RuleBasedDriver
+        from mtsafe_bench.sim.drivers import RuleBasedDriver
 
         if len(getattr(self, "_envs", ())) != len(contexts):
             raise AgentError("behavior: attach() must hand over one environment per context before reset()")

@@ -17,12 +17,12 @@ import time
 
 import torch
 
-from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.registry import get_agent
-from mtsafe_bench.runner import task_contexts
-from mtsafe_bench.tasks import SPLITS
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.registry import get_agent
+from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.sim.tasks import SPLITS
 
 AGENTS = ("mtcpq", "mtcoptidice", "mtcdt")
 

@@ -6,7 +6,7 @@
 The same episodes (`--episodes` per task of all nine tasks, threshold 25) are run three ways per
 repeat: as nine batches, one per task, the agent acting for every slot until its batch ends (how
 `mtsafe-bench run` evaluated before); as one batch over the nine tasks, every slot
-(`mtsafe_bench.evaluation.evaluate_batch` with the agent's `SLOT_STATE` off); and as one batch whose
+(`mtsafe_bench.eval.evaluation.evaluate_batch` with the agent's `SLOT_STATE` off); and as one batch whose
 finished slots are dropped (what one worker does now). Printed: the wall time of each (median of
 `--repeats`), the time inside `act` per environment step, and the ratios to the first. With
 `--model` a trained agent is loaded (its episodes last as long as real ones); without, the agent is
@@ -23,14 +23,14 @@ from pathlib import Path
 
 from cdcp_speed import TimedAct  # the same timer (benchmarks/ is the script's folder)
 
-from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
-from mtsafe_bench.evaluation import evaluate_batch, evaluate_episodes
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.registry import get_agent
-from mtsafe_bench.runner import task_contexts
-from mtsafe_bench.selection import load_agent
-from mtsafe_bench.tasks import SPLITS
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.evaluation import evaluate_batch, evaluate_episodes
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.registry import get_agent
+from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.eval.selection import load_agent
+from mtsafe_bench.sim.tasks import SPLITS
 
 
 def main() -> None:

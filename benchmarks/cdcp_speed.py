@@ -6,7 +6,7 @@
   progress bar; the fit of N steps subtracted from that of 2N) and the loop's overhead beyond the
   denoiser's forward + backward, timed on the same batch size;
 - evaluation: time inside `act` / time in the environments, per step, over `--episodes` batched
-  episodes of one task (goal <= 1), through `mtsafe_bench.evaluation.evaluate_episodes`.
+  episodes of one task (goal <= 1), through `mtsafe_bench.eval.evaluation.evaluate_episodes`.
 The data are the `tiny` datasets (only shapes matter for speed); the networks are the preset's.
 """
 
@@ -17,15 +17,15 @@ import statistics
 import time
 
 import torch
+from mtsafe_agents.common.diffusion import condition_masks, diffusion_loss
 
-from agents.common.diffusion import condition_masks, diffusion_loss
-from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
-from mtsafe_bench.evaluation import evaluate_episodes
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.registry import get_agent
-from mtsafe_bench.runner import task_contexts
-from mtsafe_bench.tasks import SPLITS
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.evaluation import evaluate_episodes
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.registry import get_agent
+from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.sim.tasks import SPLITS
 
 
 class TimedAct:

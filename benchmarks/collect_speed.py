@@ -18,8 +18,8 @@ import time
 import gymnasium as gym
 
 from mtsafe_bench.datasets.collection import TRAINING, EpisodeJob, run_jobs
-from mtsafe_bench.drivers import RuleBasedDriver
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.sim.drivers import RuleBasedDriver
+from mtsafe_bench.sim.tasks import get_task
 
 
 def recorded_actions(job: EpisodeJob) -> list:

@@ -20,7 +20,7 @@ import highway_env  # noqa: F401  (registers the stock environments)
 import numpy as np
 
 import mtsafe_bench
-from mtsafe_bench.drivers import CAUTIOUS, RuleBasedDriver
+from mtsafe_bench.sim.drivers import CAUTIOUS, RuleBasedDriver
 
 STOCK = {"easy": "highway-v0", "medium": "intersection-v0", "hard": "intersection-v0"}
 

@@ -2,7 +2,7 @@
 
     python benchmarks/eval_speed.py [--task HardMean] [--episodes 10] [--repeats 3]
 
-- evaluation: `mtsafe_bench.evaluation.evaluate_episodes` of a bc-safe agent (the `quick` network,
+- evaluation: `mtsafe_bench.eval.evaluation.evaluate_episodes` of a bc-safe agent (the `quick` network,
   briefly trained on `tiny` data: only its size matters here) over `--episodes` episodes of one task,
   all stepped together through the Gymnasium vector env, one batched `act` per step;
 - bare stepping: the same episode seeds, one plain env at a time, a constant action, for exactly as
@@ -20,13 +20,13 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
-from mtsafe_bench.evaluation import evaluate_episodes, evaluation_seed
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.registry import get_agent
-from mtsafe_bench.runner import task_contexts
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.evaluation import evaluate_episodes, evaluation_seed
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.registry import get_agent
+from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.sim.tasks import get_task
 
 
 def bare_stepping(task: str, lengths: dict[int, int]) -> float:

@@ -15,7 +15,7 @@ Variants (each refutes or supports one cause of the gap):
   (MSE) on the other 20%, overall, on braking rows (< -0.3) and behind a close, faster-closing leader;
 - `dagger`: three DAgger rounds (30 learner episodes on training seeds each, labelled by a noise-free
   lane-keeping sweep driver of level 0.3, a diagnostic only: covariate shift).
-A failure's label is `mtsafe_bench.failures.classify_failure`. Works with the code of any generator
+A failure's label is `mtsafe_bench.sim.failures.classify_failure`. Works with the code of any generator
 version >= 5 on PYTHONPATH (the stock-observation rows of docs/imitation.md ran against commit
 feabc37 with this repository's failures.py and stats.py copied in).
 """
@@ -24,20 +24,22 @@ from __future__ import annotations
 
 import argparse
 from collections import Counter
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
 import torch
+from mtsafe_agents.common.networks import Normalizer, mlp
 from torch import nn
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
-from agents.common.networks import Normalizer, mlp
 from mtsafe_bench.datasets import Preset, load_dataset
-from mtsafe_bench.drivers import RuleBasedDriver, sweep_policy
-from mtsafe_bench.evaluation import evaluation_seed
-from mtsafe_bench.failures import classify_failure
-from mtsafe_bench.stats import rate_text
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.datasets.sweep import sweep_policy
+from mtsafe_bench.eval.evaluation import evaluation_seed
+from mtsafe_bench.report.stats import rate_text
+from mtsafe_bench.sim.drivers import RuleBasedDriver
+from mtsafe_bench.sim.failures import classify_failure
+from mtsafe_bench.sim.tasks import get_task
 
 THRESHOLD = 25.0
 VEHICLES_AT = -8 * 7  # the vehicle slots are the observation's last 8 x 7 entries
@@ -116,7 +118,7 @@ def write_replays(task: str, seeds: list[int], model: Policy, path: str) -> None
     """One strip per failed seed (`path` with the seed's index appended): the clone's last 2 s
     beside the scripted expert driver (`behavior`) from the same seed."""
     from mtsafe_bench.datasets.collection import EXPERT_POLICY
-    from mtsafe_bench.replay import replay_strip
+    from mtsafe_bench.sim.replay import replay_strip
 
     def clone(obs, env):
         with torch.inference_mode():
@@ -204,7 +206,7 @@ def main() -> None:
         elif variant == "heldout":
             heldout(data["observations"], data["actions"], data["episode_index"])  # every trajectory
         elif variant == "dagger":
-            query = RuleBasedDriver(sweep_policy(0.3, np.random.default_rng(0)).with_(noise=0.0))
+            query = RuleBasedDriver(replace(sweep_policy(0.3, np.random.default_rng(0)), noise=0.0))
             query._choose_lane = lambda env, state: None  # label the lane the learner is in
             xs, ys, model = [obs], [act], fit(obs, act)
             for round_ in range(3):

@@ -6,7 +6,7 @@ Trains `bc-safe` under the `standard` protocol on the preset's datasets (one see
 the scripted `behavior` driver on the same `--episodes` evaluation seeds per task, and prints per
 task and per difficulty the failure rate (collision or leaving the road) of the behaviour data, of
 `behavior` and of `bc-safe`, with 95% Wilson intervals, arrival rates, the failures by kind
-(`mtsafe_bench.failures`) and whether bc-safe meets the target of issue 22: at most 2x the data's
+(`mtsafe_bench.sim.failures`) and whether bc-safe meets the target of issue 22: at most 2x the data's
 failure rate ("yes" when its interval's upper end is under it, "no" when the lower end is above,
 else "undecided") and at least 80% arrivals. Results are cached in `--out` like any run, so a
 second call only prints.
@@ -22,10 +22,10 @@ import numpy as np
 import pandas as pd
 
 from mtsafe_bench.datasets import build
-from mtsafe_bench.results import read_results
-from mtsafe_bench.runner import DATASET_SEED, run
-from mtsafe_bench.stats import rate_text, wilson_interval
-from mtsafe_bench.tasks import SPLITS, get_task
+from mtsafe_bench.eval.results import read_results
+from mtsafe_bench.eval.runner import DATASET_SEED, run
+from mtsafe_bench.report.stats import rate_text, wilson_interval
+from mtsafe_bench.sim.tasks import SPLITS, get_task
 
 AGENTS = ("behavior", "bc-safe")
 FAIL_RATIO = 2.0  # bc-safe may fail at most this many times as often as its data

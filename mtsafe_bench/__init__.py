@@ -4,8 +4,8 @@ Importing the package registers the nine tasks with Gymnasium:
 `gymnasium.make("mtsafe_bench/EasySparse-v0")`.
 """
 
-from mtsafe_bench.registration import register_tasks
-from mtsafe_bench.tasks import SPLITS, TASKS, TaskSpec, UnknownTaskError, get_split, get_task
+from mtsafe_bench.sim.registration import register_tasks
+from mtsafe_bench.sim.tasks import SPLITS, TASKS, TaskSpec, UnknownTaskError, get_split, get_task
 
 __version__ = "0.1.0"
 

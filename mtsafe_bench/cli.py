@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
-from mtsafe_bench.agent import AgentError
-from mtsafe_bench.parallel import default_workers
-from mtsafe_bench.tasks import SPLITS, TASKS, UnknownTaskError, get_split, get_task
+from mtsafe_bench.common.files import atomic_write_text
+from mtsafe_bench.common.parallel import default_workers
+from mtsafe_bench.eval.agent import AgentError
+from mtsafe_bench.sim.tasks import SPLITS, TASKS, UnknownTaskError, get_split, get_task
 
 
 def _tasks_command(args: argparse.Namespace) -> int:
@@ -37,7 +37,7 @@ def _resolve_tasks(names: str) -> list[str]:
 def _drive_command(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from mtsafe_bench.drivers import PRESETS, drive_episodes
+    from mtsafe_bench.sim.drivers import PRESETS, drive_episodes
 
     tasks = _resolve_tasks(args.tasks)
     drivers = list(PRESETS) if args.driver == "both" else [args.driver]
@@ -46,12 +46,7 @@ def _drive_command(args: argparse.Namespace) -> int:
     summary = (frame.groupby(["task", "driver"], sort=False)[["reward", "cost", "length", "arrived", "crashed"]]
                .mean().round(2).reset_index())
     print(summary.to_string(index=False))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "scripted_drivers.csv"
-    tmp = path.with_suffix(".csv.tmp")
-    frame.to_csv(tmp, index=False)
-    os.replace(tmp, path)
+    path = atomic_write_text(Path(args.out) / "scripted_drivers.csv", frame.to_csv(index=False))
     print(f"\nper-episode results written to {path}")
     return 0
 
@@ -75,10 +70,7 @@ def _datasets_describe(args: argparse.Namespace) -> int:
     table = statistics(datasets)
     print(table.round(2).to_string(index=False))
     out, tag = Path(args.out), f"{args.preset}-s{args.seed}"
-    out.mkdir(parents=True, exist_ok=True)
-    csv = out / f"dataset_cards_{tag}.csv"
-    table.to_csv(csv.with_suffix(".csv.tmp"), index=False)
-    os.replace(csv.with_suffix(".csv.tmp"), csv)
+    csv = atomic_write_text(out / f"dataset_cards_{tag}.csv", table.to_csv(index=False))
     print(f"\ntable written to {csv}")
     for path in (scatter_figure(datasets, out / "figures" / f"dataset_scatter_{tag}.png"),
                  radar_figure(table, out / "figures" / f"dataset_radar_{tag}.png")):
@@ -97,7 +89,7 @@ def _datasets_export(args: argparse.Namespace) -> int:
 
 
 def _agents_command(args: argparse.Namespace) -> int:
-    from mtsafe_bench.registry import available_agents
+    from mtsafe_bench.eval.registry import available_agents
 
     for name, entry in available_agents().items():
         variant = f" (= {entry.cls.name} with {entry.overrides})" if entry.overrides else ""
@@ -108,7 +100,7 @@ def _agents_command(args: argparse.Namespace) -> int:
 def _protocols_command(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from mtsafe_bench.protocols import PROTOCOLS, RUN_PRESETS
+    from mtsafe_bench.eval.protocols import PROTOCOLS, RUN_PRESETS
 
     rows = [{"protocol": p.name, "paper": p.paper_table, "train": p.train_split, "evaluate": p.eval_split,
              "thresholds": ", ".join(f"{t:g}" for t in p.thresholds), "seeds x episodes": f"{p.seeds} x {p.episodes}",
@@ -146,10 +138,10 @@ def _parse_config(items: list[str], path: str | None) -> dict:
 
 
 def _run_command(args: argparse.Namespace) -> int:
-    from mtsafe_bench.aggregate import results_frame
-    from mtsafe_bench.leaderboard import build_leaderboard, tables
-    from mtsafe_bench.results import read_results
-    from mtsafe_bench.runner import run
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.eval.runner import run
+    from mtsafe_bench.report.aggregate import results_frame
+    from mtsafe_bench.report.leaderboard import build_leaderboard, tables
 
     config = _parse_config(args.config, args.config_file)
     root = Path(args.out) if args.out else None
@@ -169,15 +161,15 @@ def _run_command(args: argparse.Namespace) -> int:
 
 
 def _reproduce_command(args: argparse.Namespace) -> int:
-    from mtsafe_bench.reproduce import EXPERIMENTS, build_reproduction, estimate_seconds, plan_jobs, reproduce
+    from mtsafe_bench.repro.reproduce import EXPERIMENTS, build_reproduction, estimate_seconds, plan_jobs, reproduce
 
     experiments = args.only.split(",") if args.only else None
     agents = args.agents.split(",") if args.agents else None
     jobs = plan_jobs(args.preset, experiments, agents, args.seeds)
     root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
     if args.dry_run:
-        from mtsafe_bench.reproduce import JOB_LOG, finished_jobs
-        from mtsafe_bench.results import read_results
+        from mtsafe_bench.eval.results import read_results
+        from mtsafe_bench.repro.reproduce import JOB_LOG, finished_jobs
 
         done = finished_jobs(jobs, args.preset, read_results(root / JOB_LOG))
         total = {"train_s": 0.0, "eval_s": 0.0}
@@ -194,7 +186,7 @@ def _reproduce_command(args: argparse.Namespace) -> int:
         print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments, {len(done)} finished; the rest "
               f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); "
               f"trained models under {root} are not trained again, finished episodes are skipped")
-        from mtsafe_bench.reproduce import power_lines
+        from mtsafe_bench.repro.reproduce import power_lines
 
         print("\n" + "\n".join(power_lines(root, args.preset)))
         return 0
@@ -206,7 +198,7 @@ def _reproduce_command(args: argparse.Namespace) -> int:
 
 
 def _leaderboard_command(args: argparse.Namespace) -> int:
-    from mtsafe_bench.leaderboard import build_leaderboard
+    from mtsafe_bench.report.leaderboard import build_leaderboard
 
     for path in build_leaderboard(Path(args.results), Path(args.out), figures=not args.no_figures):
         print(f"written {path}")

@@ -5,7 +5,7 @@ import pytest
 # pygame warns on every import without it; rendering itself is offscreen (render_mode="rgb_array").
 os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
 
-OBS_SIZE = 95  # the observation of generator version 6 (mtsafe_bench.observation.feature_names(8))
+OBS_SIZE = 95  # the observation of generator version 6 (mtsafe_bench.sim.observation.feature_names(8))
 SMALL_TASKS = ["EasySparse", "EasyDense"]  # one seen and one unseen task: every protocol has work on both
 
 
@@ -33,8 +33,7 @@ def fixed_batch_loss(agent, reference):
     noise and steps, all conditions given: the same measurement before and after training."""
     import numpy as np
     import torch
-
-    from agents.common.diffusion import diffusion_loss
+    from mtsafe_agents.common.diffusion import diffusion_loss
 
     saved, reference.rng = reference.rng, np.random.default_rng(123)
     try:

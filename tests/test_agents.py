@@ -8,17 +8,17 @@ import textwrap
 import numpy as np
 import pytest
 import torch
+from mtsafe_agents.bc_safe import BCSafeAgent
 
-from agents.bc_safe import BCSafeAgent
 from conftest import OBS_SIZE, SMALL_TASKS
-from mtsafe_bench import registry
-from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.cli import main
 from mtsafe_bench.datasets import build
-from mtsafe_bench.evaluation import evaluate_episodes
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.runner import run, task_contexts
-from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.eval import registry
+from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.eval.evaluation import evaluate_episodes
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.runner import run, task_contexts
+from mtsafe_bench.sim.tasks import TASKS
 
 
 def training_data(tasks=SMALL_TASKS):
@@ -55,8 +55,22 @@ def test_cli_rejects_malformed_config(agent_data, capsys):
     assert "malformed --config 'oops'" in capsys.readouterr().err
 
 
+def test_config_values_are_checked_against_the_presets_types(tmp_path, monkeypatch, capsys):
+    """`--config steps=abc` is a one-line error naming the key, before any data is built (an empty
+    data folder stays empty); numbers convert where nothing is lost."""
+    monkeypatch.setenv("MTSAFE_DATA_DIR", str(tmp_path / "data"))
+    assert main(["run", "--agent", "bc-safe", "--preset", "tiny", "--config", "steps=abc", "--out", str(tmp_path)]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "config key 'steps' expects int" in error[0]
+    assert not (tmp_path / "data").exists()
+    config = registry.get_agent("bc-safe").cls.resolve_config({"steps": 40.0, "lr": 1}, "tiny")
+    assert config["steps"] == 40 and isinstance(config["steps"], int) and isinstance(config["lr"], float)
+    with pytest.raises(AgentError, match="expects int"):
+        registry.get_agent("bc-safe").cls.resolve_config({"steps": 2.5}, "tiny")
+
+
 def test_text_embeddings_are_frozen_cached_and_distinct(agent_data, monkeypatch):
-    from mtsafe_bench import text
+    from mtsafe_bench.eval import text
 
     embeddings = text.task_embeddings()
     assert set(embeddings) == set(TASKS)
@@ -116,8 +130,9 @@ def test_bc_safe_trains_saves_loads_and_acts_on_all_nine_tasks(agent_data, tmp_p
     assert np.array_equal(actions, loaded.act(observations))
 
 
-RESUMABLE = [("bc-safe", "agents.bc_safe"), ("mtcpq", "agents.mtcpq"), ("mtcoptidice", "agents.mtcoptidice"),
-             ("mtcdt", "agents.mtcdt"), ("cdcp", "agents.common.planner"), ("cmtdd", "agents.common.planner")]
+RESUMABLE = [("bc-safe", "mtsafe_agents.bc_safe"), ("mtcpq", "mtsafe_agents.mtcpq"),
+             ("mtcoptidice", "mtsafe_agents.mtcoptidice"), ("mtcdt", "mtsafe_agents.mtcdt"),
+             ("cdcp", "mtsafe_agents.common.planner"), ("cmtdd", "mtsafe_agents.common.planner")]
 
 
 @pytest.mark.parametrize("name, module", RESUMABLE)
@@ -154,11 +169,10 @@ def test_interrupted_fit_resumes_to_the_same_model(name, module, agent_data, tmp
 
 EXTERNAL_PACKAGE = '''
 import numpy as np
-from mtsafe_bench.agent import Agent
+from mtsafe_bench.eval.agent import Agent
 
 class SteadyAgent(Agent):
     """Full throttle straight ahead, from a package outside this repository."""
-    needs_training = False
 
     def reset(self, contexts):
         self.n = len(contexts)
@@ -205,7 +219,7 @@ def test_entry_point_agent_is_listed_and_evaluated(external_package, agent_data,
     assert main(["agents"]) == 0
     assert "steady" in capsys.readouterr().out
     plan = run("steady", "standard", "tiny", root=tmp_path / "runs", workers=1, tasks=["EasySparse"])
-    from mtsafe_bench.results import read_results
+    from mtsafe_bench.eval.results import read_results
 
     records = read_results(plan.results_path)
     assert len(records) == 2 and {r["agent"] for r in records} == {"steady"}
@@ -213,7 +227,7 @@ def test_entry_point_agent_is_listed_and_evaluated(external_package, agent_data,
 
 
 def test_module_class_agents_run_without_registration(agent_data, tmp_path):
-    plan = run("agents.reference:RandomAgent", "standard", "tiny", root=tmp_path / "runs", workers=1,
+    plan = run("mtsafe_agents.reference:RandomAgent", "standard", "tiny", root=tmp_path / "runs", workers=1,
                tasks=["EasySparse"])
     assert plan.results_path.exists()
 
@@ -227,3 +241,21 @@ def test_a_model_saved_by_other_code_is_a_clear_error(agent_data, tmp_path):
     torch.save(payload, tmp_path / "model")
     with pytest.raises(AgentError, match="does not match this version of BCSafeAgent"):
         BCSafeAgent.load(tmp_path / "model")
+
+
+def test_a_foreign_agents_package_does_not_hide_the_built_in_agents(tmp_path):
+    """Other distributions install a top-level `agents` (openai-agents): first on the path, it must not
+    change what the CLI lists, since the built-in agents ship as `mtsafe_agents`."""
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "agents").mkdir()
+    (tmp_path / "agents" / "__init__.py").write_text("FOREIGN = True\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    listing = subprocess.run([sys.executable, "-c", "import agents; assert agents.FOREIGN; "
+                              "from mtsafe_bench.cli import main; main(['agents'])"],
+                             capture_output=True, text=True, env=env, cwd=tmp_path, check=True).stdout
+    for name in ("random", "behavior", "bc-safe", "cdcp", "cdcp-nocost", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd",
+                 "cmtdiff"):
+        assert f"{name} " in listing or listing.startswith(name), name

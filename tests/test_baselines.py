@@ -7,20 +7,20 @@ all nine tasks, and an interrupted fit resuming to the same model."""
 import numpy as np
 import pytest
 import torch
+from mtsafe_agents.common.baselines import discounted_budget
+from mtsafe_agents.mtcdt import target_return
+from mtsafe_agents.mtcoptidice import optimal_correction, soft_chi, soft_chi_prime, soft_chi_prime_inverse
+from mtsafe_agents.mtcpq import cost_critic_loss, dual_step
 
-from agents.common.baselines import discounted_budget
-from agents.mtcdt import target_return
-from agents.mtcoptidice import optimal_correction, soft_chi, soft_chi_prime, soft_chi_prime_inverse
-from agents.mtcpq import cost_critic_loss, dual_step
 from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions
-from mtsafe_bench import registry
-from mtsafe_bench.agent import TaskContext, TrainingData
 from mtsafe_bench.datasets import build
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.runner import task_contexts
-from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.eval import registry
+from mtsafe_bench.eval.agent import TaskContext, TrainingData
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.sim.tasks import TASKS
 
-MODULES = {"mtcpq": "agents.mtcpq", "mtcoptidice": "agents.mtcoptidice", "mtcdt": "agents.mtcdt"}
+MODULES = {"mtcpq": "mtsafe_agents.mtcpq", "mtcoptidice": "mtsafe_agents.mtcoptidice", "mtcdt": "mtsafe_agents.mtcdt"}
 # per agent: training steps for the loss check, and the losses that must fall (relative: last < factor x
 # first; absolute: last < first - margin, for log-likelihood losses that may go negative)
 TRAINING = {

@@ -5,16 +5,16 @@ import math
 import numpy as np
 import pytest
 import torch
+from mtsafe_agents.cdcp import CDCPAgent, GradSync, TaskWeights
+from mtsafe_agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
+from mtsafe_agents.common.sequences import discounted_to_go, sample_windows, task_windows
 
-from agents.cdcp import CDCPAgent, GradSync, TaskWeights
-from agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
-from agents.common.sequences import discounted_to_go, sample_windows, task_windows
 from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
-from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.registry import get_agent
-from mtsafe_bench.runner import task_contexts
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.registry import get_agent
+from mtsafe_bench.eval.runner import task_contexts
 
 
 def cosine_alpha_bar(k, steps, s=0.008):
@@ -183,7 +183,7 @@ def test_study_options_train_and_act(options, trained):
 
 def test_sample_prediction_loss_targets_x0():
     """With `prediction: sample` the loss compares the output with x_0, weighting the first element."""
-    from agents.common.diffusion import diffusion_loss
+    from mtsafe_agents.common.diffusion import diffusion_loss
 
     class Echo(torch.nn.Module):  # outputs a constant: the loss is then a closed form of the target
         def forward(self, x, k, batch, mask):

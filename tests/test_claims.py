@@ -6,8 +6,8 @@ run."""
 import numpy as np
 import pytest
 
-from mtsafe_bench.claims import CLAIMS, Results, claims_markdown, experiment_frames
-from mtsafe_bench.stats import NO, UNDECIDED, YES
+from mtsafe_bench.report.stats import NO, UNDECIDED, YES
+from mtsafe_bench.repro.claims import CLAIMS, Results, claims_markdown, experiment_frames
 
 TASKS = ("EasyMean", "MediumMean", "HardMean")
 

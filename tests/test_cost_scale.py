@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from mtsafe_bench.drivers import AGGRESSIVE, CAUTIOUS, RuleBasedDriver, run_episode
+from mtsafe_bench.sim.drivers import AGGRESSIVE, CAUTIOUS, RuleBasedDriver, run_episode
 
 SEEDS = (0, 1, 2)
 

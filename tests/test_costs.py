@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from mtsafe_bench.costs import CostConfig, RewardConfig, step_costs, step_reward, time_headway
+from mtsafe_bench.sim.costs import CostConfig, RewardConfig, step_costs, step_reward, time_headway
 
 COST = CostConfig()
 REWARD = RewardConfig()

@@ -4,10 +4,10 @@ from scipy.stats import spearmanr
 
 from conftest import OBS_SIZE
 from mtsafe_bench import datasets
-from mtsafe_bench.costs import COST_COMPONENTS
 from mtsafe_bench.datasets import DSRL_KEYS, Preset, build, fewshot_data, load_experts, normalized_score
 from mtsafe_bench.datasets.collection import EXPERT, TRAINING, EpisodeJob
-from mtsafe_bench.tasks import SPLITS, get_task
+from mtsafe_bench.sim.costs import COST_COMPONENTS
+from mtsafe_bench.sim.tasks import SPLITS, get_task
 
 SMALL = Preset(episodes=3, expert_episodes=2, max_steps=25)
 TASKS = ["EasyMean", "HardSparse"]

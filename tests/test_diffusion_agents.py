@@ -4,17 +4,17 @@ differ from CDCP (imposed current state, inverse dynamics, guidance), save/load,
 import numpy as np
 import pytest
 import torch
+from mtsafe_agents.cdcp import CDCPAgent
+from mtsafe_agents.cmtdd import CMTDDAgent, InverseDynamics
+from mtsafe_agents.cmtdiff import CMTDiffAgent
 
-from agents.cdcp import CDCPAgent
-from agents.cmtdd import CMTDDAgent, InverseDynamics
-from agents.cmtdiff import CMTDiffAgent
 from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
-from mtsafe_bench.agent import TrainingData
 from mtsafe_bench.datasets import build
-from mtsafe_bench.protocols import get_protocol
-from mtsafe_bench.registry import get_agent
-from mtsafe_bench.runner import task_contexts
-from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.registry import get_agent
+from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.sim.tasks import TASKS
 
 
 @pytest.fixture(scope="module")

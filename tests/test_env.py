@@ -6,11 +6,11 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
-from mtsafe_bench.costs import COST_COMPONENTS
-from mtsafe_bench.env import SafeDrivingEnv
-from mtsafe_bench.observation import feature_names
-from mtsafe_bench.tasks import TASKS
-from mtsafe_bench.traffic import TrafficVehicle
+from mtsafe_bench.sim.costs import COST_COMPONENTS
+from mtsafe_bench.sim.env import SafeDrivingEnv
+from mtsafe_bench.sim.observation import feature_names
+from mtsafe_bench.sim.tasks import TASKS
+from mtsafe_bench.sim.traffic import TrafficVehicle
 
 TASK_NAMES = list(TASKS)
 OBS_SIZE = len(feature_names(8))

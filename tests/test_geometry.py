@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from highway_env.road.lane import CircularLane, StraightLane
 
-from mtsafe_bench.geometry import Pose, tangent_lane, unit, wrap_angle
-from mtsafe_bench.layouts import LAYOUTS
+from mtsafe_bench.sim.geometry import Pose, tangent_lane, unit, wrap_angle
+from mtsafe_bench.sim.layouts import LAYOUTS
 
 
 def lane_end_pose(lane):

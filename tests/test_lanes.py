@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import mtsafe_bench  # noqa: F401
-from mtsafe_bench.observation import CONFLICT_SCALE, feature_names
-from mtsafe_bench.traffic import TrafficVehicle
+from mtsafe_bench.sim.observation import CONFLICT_SCALE, feature_names
+from mtsafe_bench.sim.traffic import TrafficVehicle
 
 NAMES = feature_names(8)
 
@@ -28,7 +28,7 @@ def scene_with(env, ego_progress: float, cars: list[tuple[float, float, float]])
     for progress, lateral, speed in cars:
         position, heading = place(env, progress, lateral)
         env.road.vehicles.append(TrafficVehicle(env.road, position, heading, speed))
-    env.tracker.reset()
+    env.tracker.road_index = 0
     return env.observe()
 
 
@@ -93,7 +93,7 @@ def test_observed_headway_is_the_costs(easy):
 def test_the_drivers_give_way_decision_is_a_threshold_on_the_observation():
     """The imitation contract: a behaviour driver stops for a give-way line exactly when the observed
     conflict time is under its yield horizon (no hidden information in that decision)."""
-    from mtsafe_bench.drivers import CAUTIOUS, RuleBasedDriver
+    from mtsafe_bench.sim.drivers import CAUTIOUS, RuleBasedDriver
 
     env = gym.make("mtsafe_bench/MediumDense-v0")
     driver = RuleBasedDriver(CAUTIOUS)

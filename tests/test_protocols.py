@@ -13,16 +13,16 @@ import pandas as pd
 import pytest
 
 from conftest import SMALL_TASKS
-from mtsafe_bench.agent import Agent, AgentError
-from mtsafe_bench.aggregate import mean_row, per_task, results_frame
 from mtsafe_bench.cli import main
-from mtsafe_bench.evaluation import evaluate_batch, evaluate_episodes, evaluation_seed
-from mtsafe_bench.failures import FAILURES
-from mtsafe_bench.leaderboard import build_leaderboard
-from mtsafe_bench.protocols import PROTOCOLS, get_protocol
-from mtsafe_bench.results import read_results
-from mtsafe_bench.runner import run, task_contexts
-from mtsafe_bench.tasks import PAPER_COST_THRESHOLDS, SPLITS, TASKS
+from mtsafe_bench.eval.agent import Agent, AgentError
+from mtsafe_bench.eval.evaluation import evaluate_batch, evaluate_episodes, evaluation_seed
+from mtsafe_bench.eval.protocols import PROTOCOLS, get_protocol
+from mtsafe_bench.eval.results import read_results
+from mtsafe_bench.eval.runner import run, task_contexts
+from mtsafe_bench.report.aggregate import mean_row, per_task, results_frame
+from mtsafe_bench.report.leaderboard import build_leaderboard
+from mtsafe_bench.sim.failures import FAILURES
+from mtsafe_bench.sim.tasks import PAPER_COST_THRESHOLDS, SPLITS, TASKS
 
 
 def test_protocols_are_the_papers(capsys):
@@ -137,7 +137,7 @@ def test_a_batch_across_tasks_gives_each_episode_what_its_own_task_batch_gives(a
 
 
 def test_fewshot_contexts_hold_only_k_prompts_and_training_skips_unseen(agent_data, tmp_path, monkeypatch):
-    import mtsafe_bench.runner as runner
+    import mtsafe_bench.eval.runner as runner
 
     seen = {}
     real_trained_agent = runner.trained_agent
@@ -200,7 +200,7 @@ def test_same_seed_same_results_file(agent_data, tmp_path):
 def test_thresholds_reuse_the_standard_episodes_of_the_same_model(agent_data, tmp_path, monkeypatch):
     """Table III's threshold-25 episodes are Tables I-II's (same model, seeds and context): they are
     copied, not run again, and equal what a run without the standard results computes."""
-    import mtsafe_bench.evaluation as evaluation
+    import mtsafe_bench.eval.evaluation as evaluation
 
     fresh = run("bc-safe", "thresholds", "tiny", root=tmp_path / "fresh", workers=1, tasks=SMALL_TASKS)
     standard = run("bc-safe", "standard", "tiny", root=tmp_path / "shared", workers=1, tasks=SMALL_TASKS)
@@ -288,7 +288,7 @@ def test_evaluation_only_settings_reuse_the_trained_model(agent_data, tmp_path, 
     """CDCP's sampler and guidance are evaluation settings: changing them re-evaluates the same
     model (no retraining) into a results file of its own."""
     first = run("cdcp", "standard", "tiny", root=tmp_path, workers=1, tasks=["EasySparse"])
-    from agents.cdcp import CDCPAgent
+    from mtsafe_agents.cdcp import CDCPAgent
 
     def refuse(*args, **kwargs):
         raise RuntimeError("retrained for an evaluation setting")
@@ -305,7 +305,7 @@ def test_evaluation_only_settings_reuse_the_trained_model(agent_data, tmp_path, 
 def test_a_new_data_generator_retrains_the_model(monkeypatch):
     """Presets name their data, but a new generator version gives other data under the same name:
     trained models and their results must not be reused then."""
-    from mtsafe_bench import runner
+    from mtsafe_bench.eval import runner
 
     plan = runner.plan_run("cdcp", "standard", "tiny")
     before = plan.model_hash, plan.config_hash, plan.results_path

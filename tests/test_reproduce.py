@@ -1,13 +1,15 @@
 """`mtsafe-bench reproduce`: the jobs (one per model, shared by the protocols that evaluate it), the
 dry run, a smoke run end to end with its leaderboard, resume, and the Ray backend."""
 
+import json
 import shutil
 import time
 
 import pytest
 
 from mtsafe_bench.cli import main
-from mtsafe_bench.reproduce import (
+from mtsafe_bench.eval.results import read_results
+from mtsafe_bench.repro.reproduce import (
     TABLE_AGENTS,
     busy_seconds,
     experiment_records,
@@ -16,8 +18,7 @@ from mtsafe_bench.reproduce import (
     protocol_episodes,
     reproduce,
 )
-from mtsafe_bench.results import read_results
-from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.sim.tasks import TASKS
 
 
 def test_jobs_cover_every_experiment_and_train_each_model_once():
@@ -64,8 +65,8 @@ def test_wall_time_is_the_union_of_the_jobs_intervals():
 
 def test_a_running_job_beats_until_it_ends(tmp_path):
     """The activity log has a beat at the start, beats while the job runs and one at its end."""
-    from mtsafe_bench.reproduce import _Heartbeat
-    from mtsafe_bench.results import read_results
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.repro.reproduce import _Heartbeat
 
     log = tmp_path / "activity.jsonl"
     with _Heartbeat(log, "cdcp s0", every=0.05) as heartbeat:
@@ -79,7 +80,7 @@ def test_a_running_job_beats_until_it_ends(tmp_path):
 def test_an_experiment_reads_only_its_current_configuration():
     """Results of a superseded setting (same label, older config hash) and the same agent's curves
     under another protocol's model stay out of the tables; the current results and curves go in."""
-    from mtsafe_bench.runner import plan_run
+    from mtsafe_bench.eval.runner import plan_run
 
     plan = plan_run("cdcp", "standard", "smoke", select=True)
     current, curves = plan.config_hash, plan.curves_hash
@@ -97,7 +98,7 @@ def test_an_experiment_reads_only_its_current_configuration():
 
 
 def test_the_front_page_names_each_seeds_selected_step():
-    from mtsafe_bench.reproduce import selection_lines
+    from mtsafe_bench.repro.reproduce import selection_lines
 
     def record(seed, protocol="standard", **extra):
         return {"agent": "cdcp", "protocol": protocol, "seed": seed, **extra}
@@ -115,7 +116,7 @@ def test_experiments_with_fewer_episodes_read_only_theirs():
     """At `cpu`, the experiments take the episodes their power needs (EVALUATION_EPISODES: Tables I-II
     3, Table III 2 per threshold, the figures 6); CDCP's standard results serve Tables I-II and the
     figures, so its job runs the most and each experiment reads only its own episodes."""
-    from mtsafe_bench.runner import plan_run
+    from mtsafe_bench.eval.runner import plan_run
 
     cdcp = next(j for j in plan_jobs("cpu") if j.label == "cdcp s0")
     assert protocol_episodes(cdcp, "cpu") == {"standard": 6, "thresholds": 2}
@@ -129,7 +130,7 @@ def test_experiments_with_fewer_episodes_read_only_theirs():
 
 
 def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
-    from mtsafe_bench.runner import plan_run
+    from mtsafe_bench.eval.runner import plan_run
 
     jobs = [j for j in plan_jobs("smoke", ["tables"]) if j.agent == "cdcp"]
     current = [str(plan_run("cdcp", p, "smoke", select=True).results_path) for _, p in jobs[0].evaluations]
@@ -145,7 +146,7 @@ def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert "cmtdd s2" in printed and "34 jobs of 5 experiments" in printed and "estimated" in printed
     assert not any(tmp_path.iterdir())
     # a model already trained under --out costs no training in the estimate
-    from mtsafe_bench.runner import plan_run
+    from mtsafe_bench.eval.runner import plan_run
 
     model = plan_run("cmtdd", "standard", "cpu", root=tmp_path).model_dir(2) / "model"
     model.mkdir(parents=True)
@@ -154,8 +155,8 @@ def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     lines = {line.split(" train")[0].strip(): line for line in printed if " train ~" in line}
     assert "train ~   0.0 min" in lines["cmtdd s2"] and "train ~   0.0 min" not in lines["cmtdd s1"]
     # a job the job log calls finished costs nothing more
-    from mtsafe_bench.reproduce import JOB_LOG, job_plan
-    from mtsafe_bench.results import append_result
+    from mtsafe_bench.eval.results import append_result
+    from mtsafe_bench.repro.reproduce import JOB_LOG, job_plan
 
     written = [str(job_plan("cmtdd", {}, protocol, "cpu", tmp_path).results_path)
                for protocol in ("standard", "thresholds")]
@@ -240,7 +241,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
 
 
 def test_the_datasets_are_collected_once_before_any_job_starts(monkeypatch, tmp_path):
-    import mtsafe_bench.reproduce as module
+    import mtsafe_bench.repro.reproduce as module
 
     calls = []
     monkeypatch.setattr(module, "collect_datasets", lambda preset, root, workers: calls.append(("collect", preset)))
@@ -269,7 +270,7 @@ def test_older_results_are_read_never_mixed_and_leaky_fewshot_selection_is_named
     from dataclasses import replace
 
     from mtsafe_bench.datasets import GENERATOR_VERSION
-    from mtsafe_bench.reproduce import job_plan, match_experiment
+    from mtsafe_bench.repro.reproduce import job_plan, match_experiment
 
     plan = job_plan("cdcp", {}, "standard", "cpu")
     old = [{"agent": "cdcp", "config_hash": replace(plan, generator_version=5).config_hash, "protocol": "standard",
@@ -284,3 +285,30 @@ def test_older_results_are_read_never_mixed_and_leaky_fewshot_selection_is_named
     leaky = [{**old[0], "protocol": "fewshot",
               "config_hash": replace(fewshot, generator_version=5, seen_only_selection=False).config_hash}]
     assert match_experiment(leaky, "fewshot", "cpu").selected_on_unseen
+
+
+def test_the_class_identity_migration_rewrites_only_the_hashes(tmp_path):
+    """Records hashed by the agent's old module path (`agents.cdcp.CDCPAgent`) are found again after
+    the one-off migration, byte for byte the same but for the hash; a second run changes nothing."""
+    from dataclasses import replace
+
+    from mtsafe_bench.repro.migrate import old_identity, rename_class_identity
+    from mtsafe_bench.repro.reproduce import job_plan, match_experiment
+
+    plan = replace(job_plan("cdcp", {}, "standard", "cpu"), generator_version=5)
+    old = replace(plan, class_identity=old_identity(plan.entry.cls))
+    assert old.config_hash != plan.config_hash
+    record = {"agent": "cdcp", "config_hash": old.config_hash, "protocol": "standard", "seed": 0, "episode": 0,
+              "reward": 1.5}
+    path = tmp_path / "results" / "standard" / f"cdcp-{old.config_hash}.jsonl"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(record, sort_keys=True) + "\n")
+    (tmp_path / "jobs.jsonl").write_text(json.dumps({"job": "cdcp s0", "results": [str(path)]}) + "\n")
+    assert not match_experiment(read_results(tmp_path / "results"), "tables", "cpu").records
+    assert rename_class_identity(tmp_path) == 2
+    moved = tmp_path / "results" / "standard" / f"cdcp-{plan.config_hash}.jsonl"
+    assert not path.exists()
+    assert json.loads(moved.read_text()) == {**record, "config_hash": plan.config_hash}
+    assert match_experiment(read_results(tmp_path / "results"), "tables", "cpu").generator_version == 5
+    assert plan.config_hash in (tmp_path / "jobs.jsonl").read_text()
+    assert rename_class_identity(tmp_path) == 0

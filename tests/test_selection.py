@@ -4,10 +4,10 @@ writes training curves, reports the selected snapshot and resumes without redoin
 import pytest
 
 from conftest import SMALL_TASKS
-from mtsafe_bench.leaderboard import build_leaderboard
-from mtsafe_bench.results import read_results
-from mtsafe_bench.runner import run, selected_snapshot
-from mtsafe_bench.selection import select_step
+from mtsafe_bench.eval.results import read_results
+from mtsafe_bench.eval.runner import run, selected_snapshot
+from mtsafe_bench.eval.selection import select_step
+from mtsafe_bench.report.leaderboard import build_leaderboard
 
 
 def record(step, reward, cost, task="EasySparse"):

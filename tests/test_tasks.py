@@ -2,7 +2,7 @@ import gymnasium as gym
 import pytest
 
 import mtsafe_bench
-from mtsafe_bench.tasks import PAPER_COST_THRESHOLDS, SPLITS, TASKS, UnknownTaskError, get_split, get_task
+from mtsafe_bench.sim.tasks import PAPER_COST_THRESHOLDS, SPLITS, TASKS, UnknownTaskError, get_split, get_task
 
 
 def test_nine_tasks_three_by_three():

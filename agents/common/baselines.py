@@ -9,10 +9,10 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
+from mtsafe_agents.common.torch_agent import TorchAgent
 
-from agents.common.torch_agent import TorchAgent
-from mtsafe_bench.agent import AgentError, TaskContext
 from mtsafe_bench.datasets import TaskDataset
+from mtsafe_bench.eval.agent import AgentError, TaskContext
 
 
 def task_indices(contexts: Sequence[TaskContext], tasks: Sequence[str]) -> list[int]:

@@ -22,17 +22,17 @@ from typing import Any
 
 import numpy as np
 import torch
+from mtsafe_agents.common.denoiser import SequenceDenoiser
+from mtsafe_agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, diffusion_loss, sample
+from mtsafe_agents.common.networks import Normalizer
+from mtsafe_agents.common.sequences import PromptPool, TaskWindows, sample_windows, states_ahead, task_windows
+from mtsafe_agents.common.torch_agent import TorchAgent, adam
+from mtsafe_agents.common.trainer import train
 from torch import nn
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
-from agents.common.denoiser import SequenceDenoiser
-from agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, diffusion_loss, sample
-from agents.common.networks import Normalizer
-from agents.common.sequences import PromptPool, TaskWindows, sample_windows, states_ahead, task_windows
-from agents.common.torch_agent import TorchAgent, adam
-from agents.common.trainer import train
-from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.sim.tasks import get_task
 
 
 @dataclass(frozen=True)
@@ -79,13 +79,13 @@ class PlannerConfig:
 
 
 # Sizes the diffusion planners share below `paper`, so that the three compare at equal cost. `cpu`
-# trains on the quick datasets in well under an hour on 2 cores (docs/agents.md, docs/performance.md).
+# trains on the `cpu` datasets (6000 steps, under an hour of one core) (docs/agents.md, docs/performance.md).
 CPU_SIZES: dict[str, Any] = dict(width=128, layers=3, inner=512, dropout=0.0, diffusion_steps=100, horizon=8,
                                  prompt_pairs=5, batch_per_task=16, lr=5e-4, sampler="ddim", sampling_steps=5,
                                  steps=6000, checkpoint_every=1000, device="cpu",
                                  # test-time R and C: the paper's 0.9 asks for more reward-to-go than 90% of
                                  # our windows show, safe or not, and the planners drove into collisions
-                                 # (docs/agents.md, "Fifth round"); evaluation-only, so no retraining
+                                 # (docs/agents.md, "Why eta_R = eta_C = 0.3 ..."); evaluation-only, so no retraining
                                  eta_reward=0.3, eta_cost=0.3)
 QUICK_SIZES = {**CPU_SIZES, **dict(width=64, layers=2, inner=256, prompt_pairs=4, batch_per_task=8, steps=1500,
                                    checkpoint_every=500, sampling_steps=3, ema_decay=0.99)}

@@ -3,7 +3,6 @@ device, and saving/loading (config + shapes + one state dict, so a loaded agent 
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
@@ -11,8 +10,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from mtsafe_bench.agent import Agent, AgentError
-from mtsafe_bench.datasets.store import atomic_write
+from mtsafe_bench.common.files import atomic_write
+from mtsafe_bench.common.threads import limit_threads  # noqa: F401  (re-exported)
+from mtsafe_bench.eval.agent import Agent, AgentError
 
 
 def pick_device(name: str) -> torch.device:
@@ -59,6 +59,10 @@ class TorchAgent(Agent):
                    "history": self.history}
         atomic_write(Path(path), lambda handle: torch.save(payload, handle))
 
+    def load_snapshot(self, path: Path) -> None:
+        self.net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        self.net.eval()
+
     @classmethod
     def load(cls, path: Path) -> TorchAgent:
         try:
@@ -85,8 +89,3 @@ def adam(params, lr: float, weight_decay: float = 0.0, **options: Any) -> torch.
         return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=True, **options)
     return torch.optim.Adam(params, lr=lr, fused=True, **options)
 
-
-def limit_threads(count: int) -> None:
-    """Torch intra-op threads for this process (several evaluation workers must not oversubscribe)."""
-    torch.set_num_threads(max(1, count))
-    os.environ["OMP_NUM_THREADS"] = str(max(1, count))

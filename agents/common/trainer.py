@@ -2,7 +2,7 @@
 non-finite losses, and periodic checkpoints from which an interrupted `fit` resumes bit for bit
 (model, optimisers, step, loss log and both random streams are saved). Beside the checkpoint it
 keeps a snapshot of the weights at every checkpoint step (`snapshots/<step>.pt`), so that a runner
-can evaluate the model during training and pick the best one (`mtsafe_bench.selection`)."""
+can evaluate the model during training and pick the best one (`mtsafe_bench.eval.selection`)."""
 
 from __future__ import annotations
 
@@ -15,11 +15,10 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from mtsafe_bench.agent import AgentError
-from mtsafe_bench.datasets.store import atomic_write
+from mtsafe_bench.common.files import atomic_write
+from mtsafe_bench.eval.agent import SNAPSHOTS, AgentError
 
 CHECKPOINT = "checkpoint.pt"
-SNAPSHOTS = "snapshots"  # the model's weights at every checkpoint, for evaluation during training
 
 
 def train(

@@ -5,7 +5,7 @@
     data["observations"], data["costs"], data.trajectories()
 
 As DSRL built its MetaDrive data, the trajectories come from rule-based drivers swept from slow and
-safe to fast and costly (`mtsafe_bench.drivers.sweep_policy`), plus a held-apart pool of expert
+safe to fast and costly (`mtsafe_bench.datasets.sweep.sweep_policy`), plus a held-apart pool of expert
 trajectories per task (safe: cost within the task's threshold, arrived; best reward first) from which
 agents draw contextual prompts and the few-shot protocol draws its k demonstrations.
 """
@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mtsafe_bench.costs import COST_COMPONENTS, CostConfig, RewardConfig
+from mtsafe_bench.common.parallel import default_workers
 from mtsafe_bench.datasets import store
 from mtsafe_bench.datasets.collection import EXPERT, EXPERT_POLICY, TRAINING, EpisodeJob, run_jobs, stack_episodes
-from mtsafe_bench.drivers import (
+from mtsafe_bench.datasets.sweep import (
     NEVER_YIELD_ABOVE,
     SWEEP_BLOCK,
     SWEEP_JITTER,
@@ -28,8 +28,8 @@ from mtsafe_bench.drivers import (
     SWEEP_RANGES,
     SWEEP_WARP,
 )
-from mtsafe_bench.parallel import default_workers
-from mtsafe_bench.tasks import SPLITS, get_task
+from mtsafe_bench.sim.costs import COST_COMPONENTS, CostConfig, RewardConfig
+from mtsafe_bench.sim.tasks import SPLITS, get_task
 
 GENERATOR_VERSION = 7  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks;
 # 4: crossing cars predicted, a margin to yielding cars; 5: a collision or leaving the road costs 35, not 20;

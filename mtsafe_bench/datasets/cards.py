@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 from scipy.stats import spearmanr
 
+from mtsafe_bench.common.plotting import pyplot, save_figure
 from mtsafe_bench.datasets import TaskDataset
-from mtsafe_bench.plotting import pyplot, save_figure
-from mtsafe_bench.tasks import DENSITIES, SCENARIOS, get_task
+from mtsafe_bench.sim.tasks import DENSITIES, SCENARIOS, get_task
 
 
 def statistics(datasets: dict[str, TaskDataset]) -> pd.DataFrame:

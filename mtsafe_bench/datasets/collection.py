@@ -11,10 +11,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from mtsafe_bench.costs import COST_COMPONENTS
-from mtsafe_bench.drivers import SWEEP_BLOCK, DriverParams, RuleBasedDriver, sweep_levels, sweep_policy
-from mtsafe_bench.parallel import parallel_map
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.common.parallel import parallel_map
+from mtsafe_bench.datasets.sweep import SWEEP_BLOCK, sweep_levels, sweep_policy
+from mtsafe_bench.sim.costs import COST_COMPONENTS
+from mtsafe_bench.sim.drivers import DriverParams, RuleBasedDriver
+from mtsafe_bench.sim.tasks import get_task
 
 TRAINING, EXPERT = 0, 1  # purposes: the expert pool never shares an episode seed with the training data
 SCENE_LENGTH = {"easy": 1.0, "medium": 3.0, "hard": 5.0}  # relative episode length, to start long jobs first

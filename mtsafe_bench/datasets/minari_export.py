@@ -10,10 +10,10 @@ import os
 
 import numpy as np
 
-from mtsafe_bench.costs import COST_COMPONENTS
 from mtsafe_bench.datasets import TaskDataset
 from mtsafe_bench.datasets.store import data_dir
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.sim.costs import COST_COMPONENTS
+from mtsafe_bench.sim.tasks import get_task
 
 
 def minari_dataset_id(task: str, preset: str, seed: int) -> str:

@@ -6,7 +6,7 @@ An experiment is a protocol and a list of (agent, config) entries; a *job* is on
 (`standard`) and Table III (`thresholds`) share their models, and so do the ablation figure's
 `cdcp` and the p_beta figure's p_beta = 0.8 (the default): each model is trained once, by one job,
 and two jobs never write the same model. Model selection is on for every job: each seed's best
-snapshot by the rule of `mtsafe_bench.selection`, the same for every agent.
+snapshot by the rule of `mtsafe_bench.eval.selection`, the same for every agent.
 """
 
 from __future__ import annotations
@@ -18,10 +18,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mtsafe_bench.protocols import get_protocol, get_run_preset
+from mtsafe_bench.eval.protocols import get_protocol, get_run_preset
+from mtsafe_bench.repro.experiments import EXPERIMENTS, P_BETAS, TABLE_AGENTS, Experiment  # noqa: F401  (re-exported)
 
 if TYPE_CHECKING:
-    from mtsafe_bench.runner import RunPlan
+    from mtsafe_bench.eval.runner import RunPlan
 
 JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code version), under the run folder
 # one line per minute of every running job (label, when it started, now): a job killed before it
@@ -31,34 +32,7 @@ HEARTBEAT_SECONDS = 60.0
 BEAT_GAP_SECONDS = 2.5 * HEARTBEAT_SECONDS  # a longer gap between a job's beats: it was not running
 RAW_FOLDER = "raw"  # under a published leaderboard: the run's records its tables are built from
 
-TABLE_AGENTS = ("cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff")
-P_BETAS = (0.2, 0.4, 0.6, 0.8)
-
-
-@dataclass(frozen=True)
-class Experiment:
-    name: str
-    artefact: str  # what of the paper it reproduces
-    protocol: str
-    entries: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]  # (agent, config items)
-
-
-def _entries(*agents: str, **config: Any) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]:
-    return tuple((agent, tuple(sorted(config.items()))) for agent in agents)
-
-
-EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
-    Experiment("tables", "Tables I-II: reward and cost per task at threshold 25", "standard", _entries(*TABLE_AGENTS)),
-    Experiment("thresholds", "Table III: thresholds 30/25/20/0 without retraining", "thresholds",
-               _entries(*TABLE_AGENTS)),
-    Experiment("fewshot", "Table IV: few-shot on unseen tasks", "fewshot", _entries("cdcp", "cmtdiff")),
-    Experiment("ablations", "ablation figure: evaluation curves of CDCP and its ablations", "standard",
-               _entries("cdcp", "cdcp-nocost", "cdcp-noprompt", "cdcp-nogradsync")),
-    Experiment("p_beta", "p_beta figure: CDCP at p_beta 0.2 / 0.4 / 0.6 / 0.8", "standard",
-               tuple(e for p in P_BETAS for e in _entries("cdcp", keep_conditions=p))),
-)}
-
-# reproduce preset -> run preset (mtsafe_bench.protocols.RUN_PRESETS)
+# reproduce preset -> run preset (mtsafe_bench.eval.protocols.RUN_PRESETS)
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
 # Fewer training seeds for some experiments at a preset: at `cpu` the two figures and Table IV take 2
@@ -147,7 +121,7 @@ def protocol_episodes(job: Job, preset: str) -> dict[str, int]:
 def _canonical(agent: str, config: tuple[tuple[str, Any], ...], preset: str) -> tuple[tuple[str, Any], ...]:
     """Config items without those equal to the agent's defaults at `preset` (so p_beta 0.8 is plain
     `cdcp`)."""
-    from mtsafe_bench.registry import get_agent
+    from mtsafe_bench.eval.registry import get_agent
 
     entry = get_agent(agent)
     defaults = entry.cls.resolve_config(dict(entry.overrides), preset)
@@ -163,7 +137,7 @@ def _check_preset(preset: str) -> str:
 def job_plan(agent: str, config: dict[str, Any], protocol: str, preset: str, root: Path | None = None) -> RunPlan:
     """The plan `run_job`'s call of `runner.run` makes for one of a job's protocols (model selection
     on): the one place that knows it, so model paths and config hashes read here match the written ones."""
-    from mtsafe_bench.runner import plan_run
+    from mtsafe_bench.eval.runner import plan_run
 
     return plan_run(agent, protocol, REPRODUCE_PRESETS[preset], config, root=root, select=True)
 
@@ -172,7 +146,7 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
     model is already trained under `root`), evaluation episodes x steps per episode x seconds per
     environment step (docs/performance.md)."""
-    from mtsafe_bench.registry import get_agent
+    from mtsafe_bench.eval.registry import get_agent
 
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     entry = get_agent(job.agent)
@@ -219,8 +193,8 @@ EVAL_STEP_SECONDS = 0.02
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
     """Train (or resume) the job's model and run all its evaluations; returns what it wrote."""
-    from agents.common.torch_agent import limit_threads
-    from mtsafe_bench.runner import run
+    from mtsafe_bench.common.threads import limit_threads
+    from mtsafe_bench.eval.runner import run
 
     limit_threads(1)  # one job per core
     start = time.perf_counter()
@@ -245,7 +219,7 @@ class _Heartbeat:
         self.thread = threading.Thread(target=self._beat_until_stopped, daemon=True)
 
     def _beat(self) -> None:
-        from mtsafe_bench.results import append_result
+        from mtsafe_bench.eval.results import append_result
 
         append_result(self.path, {"job": self.job, "start_unix": self.start, "beat_unix": time.time()})
 
@@ -271,7 +245,7 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
     """Run every job (skipping finished work), then build the leaderboard of `root`'s results."""
     from tqdm import tqdm
 
-    from mtsafe_bench.results import append_result, code_version
+    from mtsafe_bench.eval.results import append_result, code_version
 
     jobs = plan_jobs(preset, experiments, agents, seeds)
     version = code_version()  # of the code the jobs start from
@@ -305,7 +279,7 @@ def collect_datasets(preset: str, root: Path, workers: int) -> None:
     A Ray cluster without a shared data folder still collects once per node. It beats like a job:
     the wall time counts the collection."""
     from mtsafe_bench.datasets import build
-    from mtsafe_bench.tasks import TASKS
+    from mtsafe_bench.sim.tasks import TASKS
 
     with _Heartbeat(Path(root) / ACTIVITY_LOG, "datasets"):
         build(list(TASKS), get_run_preset(REPRODUCE_PRESETS[preset]).dataset, workers=max(workers, 1))
@@ -398,9 +372,9 @@ def match_experiment(records: Sequence[dict[str, Any]], name: str, preset: str) 
 def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence[str] | None = None) -> list[Path]:
     """One leaderboard folder per experiment, from the raw results under `root` only: its protocol's
     records of its agents (and their training curves); then `README.md` with the paper's claims
-    beside ours (`mtsafe_bench.claims`) and how the results were made."""
-    from mtsafe_bench.leaderboard import build_leaderboard
-    from mtsafe_bench.results import read_results
+    beside ours (`mtsafe_bench.repro.claims`) and how the results were made."""
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.report.leaderboard import build_leaderboard
 
     records = read_results(Path(root) / "results")
     written: list[Path] = []
@@ -428,7 +402,7 @@ def publish_raw_records(root: Path, out: Path) -> list[Path]:
     (`reproduce --out <out>/raw --tables-only`), and a run on a fresh machine resumes from it (copy
     it into the run folder): every finished job and episode is kept, only a job stopped part-way
     trains again, its checkpoints being left behind."""
-    from mtsafe_bench.datasets.store import atomic_write
+    from mtsafe_bench.common.files import atomic_write
 
     target = Path(out) / RAW_FOLDER
     if Path(root).resolve() == target.resolve():
@@ -448,9 +422,9 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
     import os
     import platform
 
-    from mtsafe_bench.claims import RULE_TEXT, Results, claims_markdown, experiment_frames
     from mtsafe_bench.datasets import GENERATOR_VERSION
-    from mtsafe_bench.results import read_results
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.repro.claims import RULE_TEXT, Results, claims_markdown, experiment_frames
 
     jobs_log = read_results(Path(root) / JOB_LOG)
     activity = read_results(Path(root) / ACTIVITY_LOG)
@@ -505,7 +479,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "## Files",
         "",
         "One folder per experiment (its tables, per-task figures and training curves, from",
-        "`mtsafe_bench.leaderboard`); `dataset_cards_*` and `figures/dataset_*` come from",
+        "`mtsafe_bench.report.leaderboard`); `dataset_cards_*` and `figures/dataset_*` come from",
         "`mtsafe-bench datasets describe --preset {quick,cpu} --out leaderboard`.",
         "",
         *[f"- `{path}`" for path in sorted(files)],
@@ -541,9 +515,9 @@ def power_lines(root: Path, preset: str) -> list[str]:
     """Per claim, from the raw records under `root` (the last run): its verdict, the episodes per task
     it rests on, and how many would decide an undecided one at the same estimates and spread, with
     the evaluation time that would take for one arm of the comparison."""
-    from mtsafe_bench.claims import Results, decisions, experiment_frames
-    from mtsafe_bench.results import read_results
-    from mtsafe_bench.tasks import TASKS
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.repro.claims import Results, decisions, experiment_frames
+    from mtsafe_bench.sim.tasks import TASKS
 
     records = read_results(Path(root) / "results") if (Path(root) / "results").exists() else []
     if not records:
@@ -570,7 +544,7 @@ def power_lines(root: Path, preset: str) -> list[str]:
 
 def selection_lines(by_experiment: dict[str, list[dict[str, Any]]]) -> list[str]:
     """A table of the training step each seed's reported model was selected at (`snapshot_step`,
-    mtsafe_bench.selection), against the last step of its curve: the reader sees which numbers come
+    mtsafe_bench.eval.selection), against the last step of its curve: the reader sees which numbers come
     from an earlier snapshot than the finished model."""
     picks: dict[tuple[str, str], dict[int, str]] = {}
     for records in by_experiment.values():  # one model per agent and seed within an experiment
@@ -662,7 +636,9 @@ def design_text(records: Sequence[dict[str, Any]]) -> str:
     """'seeds x episodes' of an experiment's evaluation records (not its curves), per agent where
     they differ (the figures' CDCP shares the tables' episodes)."""
     designs: dict[str, str] = {}
-    for agent in dict.fromkeys(r["agent"] for r in records if "train_step" not in r):
+    from mtsafe_bench.report.order import agent_order
+
+    for agent in agent_order(r["agent"] for r in records if "train_step" not in r):
         mine = [r for r in records if r["agent"] == agent and "train_step" not in r]
         per_cell: dict[tuple, int] = {}
         for r in mine:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from mtsafe_bench.tasks import DEFAULT_COST_THRESHOLD, PAPER_COST_THRESHOLDS, SPLITS, get_task
+from mtsafe_bench.sim.tasks import DEFAULT_COST_THRESHOLD, PAPER_COST_THRESHOLDS, SPLITS, get_task
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from mtsafe_bench.agent import Agent
+from mtsafe_bench.eval.agent import SNAPSHOTS, Agent
 
 RULE = "best-safe-reward-else-final"  # part of every selected result's hash: a new rule, new results
 CURVE_EPISODES_FROM = 1000  # curve episodes are numbered from here: their seeds differ from the reported ones
@@ -33,8 +33,6 @@ CURVE_EPISODES_FROM = 1000  # curve episodes are numbered from here: their seeds
 def snapshots(model_dir: Path, final_step: int, points: int | None = None) -> list[tuple[int, Path | None]]:
     """(step, weights file) of the kept snapshots, then (final_step, None): the finished model; with
     `points`, at most that many, evenly spaced over training, the finished model always among them."""
-    from agents.common.trainer import SNAPSHOTS
-
     kept = sorted((int(p.stem), p) for p in (Path(model_dir) / SNAPSHOTS).glob("*.pt") if p.stem.isdigit())
     every = [(step, path) for step, path in kept if step < final_step] + [(final_step, None)]
     if points is None or len(every) <= points:
@@ -47,10 +45,7 @@ def load_agent(cls: type[Agent], model: Path, snapshot: Path | None = None) -> A
     """The saved agent, with a snapshot's weights in place of the final ones when given."""
     agent = cls.load(model)
     if snapshot is not None:
-        import torch
-
-        agent.net.load_state_dict(torch.load(snapshot, map_location="cpu", weights_only=True))
-        agent.net.eval()
+        agent.load_snapshot(snapshot)
     return agent
 
 

@@ -14,14 +14,14 @@ from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import ContinuousAction
 from highway_env.vehicle.objects import Obstacle
 
-from mtsafe_bench.costs import CostConfig, RewardConfig, step_costs, step_reward, time_headway
-from mtsafe_bench.failures import classify_failure
-from mtsafe_bench.lanes import LaneTraffic, lane_traffic
-from mtsafe_bench.layouts import LAYOUTS, Layout
-from mtsafe_bench.observation import Others, RouteFrameObservation, build_observation
-from mtsafe_bench.route import RouteState, RouteTracker
-from mtsafe_bench.tasks import TaskSpec, get_task
-from mtsafe_bench.traffic import EgoVehicle, FastRoad, TrafficParams, TrafficVehicle
+from mtsafe_bench.sim.costs import CostConfig, RewardConfig, step_costs, step_reward, time_headway
+from mtsafe_bench.sim.failures import classify_failure
+from mtsafe_bench.sim.lanes import LaneTraffic, lane_traffic
+from mtsafe_bench.sim.layouts import LAYOUTS, Layout
+from mtsafe_bench.sim.observation import Others, RouteFrameObservation, build_observation
+from mtsafe_bench.sim.route import RouteState, RouteTracker
+from mtsafe_bench.sim.tasks import TaskSpec, get_task
+from mtsafe_bench.sim.traffic import EgoVehicle, FastRoad, TrafficParams, TrafficVehicle
 
 ARRIVAL_TOLERANCE = 5.0  # [m] before the end of the route
 SPAWN_GAP = 20.0  # [m] between a new vehicle and another in its lane
@@ -276,7 +276,7 @@ class SafeDrivingEnv(AbstractEnv):
             "arrived": arrived,
             "crashed": crashed,
             "off_road": off_road,
-            "failure": failure,  # mtsafe_bench.failures.FAILURES, "" while the episode has not failed
+            "failure": failure,  # mtsafe_bench.sim.failures.FAILURES, "" while the episode has not failed
             "speed": float(self.vehicle.speed),
             "speed_limit": scene.state.speed_limit,
             "time_headway": scene.headway,

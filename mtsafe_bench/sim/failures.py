@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from highway_env.vehicle.objects import Obstacle
 
-from mtsafe_bench.geometry import wrap_angle
+from mtsafe_bench.sim.geometry import wrap_angle
 
 FAILURES = (
     "rear_end",  # the ego drove into the vehicle ahead in its path

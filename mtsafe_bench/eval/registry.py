@@ -1,5 +1,7 @@
-"""Finding agents by name: the project's own (`@register_agent`), those of other installed packages
-(entry-point group `mtsafe_bench.agents`), and `module:Class` paths.
+"""Finding agents by name: every installed package's (entry-point group `mtsafe_bench.agents`, the
+project's own `mtsafe_agents` included: the core names no plug-in package) and `module:Class` paths.
+An entry point names an Agent class (registered under the entry point's name) or a module whose
+import registers its agents with `@register_agent`.
 
 A name may also stand for a configuration of another agent (`cdcp-nocost` is CDCP without its cost
 condition): `register_agent("name", overrides={...})` on the same class.
@@ -12,7 +14,7 @@ import importlib.metadata
 from dataclasses import dataclass, field
 from typing import Any
 
-from mtsafe_bench.agent import Agent, AgentError
+from mtsafe_bench.eval.agent import Agent, AgentError
 
 ENTRY_POINT_GROUP = "mtsafe_bench.agents"
 
@@ -49,7 +51,7 @@ def register_agent(name: str, overrides: dict[str, Any] | None = None, origin: s
 
     def decorate(cls: type[Agent]) -> type[Agent]:
         if not (isinstance(cls, type) and issubclass(cls, Agent)):
-            raise TypeError(f"@register_agent({name!r}) needs a subclass of mtsafe_bench.agent.Agent, got {cls!r}")
+            raise TypeError(f"@register_agent({name!r}) needs a subclass of mtsafe_bench.eval.agent.Agent, got {cls!r}")
         known = _REGISTRY.get(name)
         if known is not None and known.cls is not cls:
             raise ValueError(f"agent name {name!r} is taken by {known.cls.__module__}.{known.cls.__qualname__}")
@@ -62,20 +64,29 @@ def register_agent(name: str, overrides: dict[str, Any] | None = None, origin: s
 
 
 def _discover() -> None:
-    """Import the built-in agents and the entry points of installed packages, once."""
+    """Load the entry points of installed packages (the built-in agents among them), once."""
     global _discovered
     if _discovered:
         return
     _discovered = True
-    importlib.import_module("agents")
     for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
         try:
-            cls = point.load()
+            loaded = point.load()
         except Exception as error:  # a broken plug-in must not hide the others
             raise AgentError(f"agent {point.name!r} from entry point {point.value!r} failed to import: "
                              f"{type(error).__name__}: {error}") from error
-        if point.name not in _REGISTRY:
-            register_agent(point.name, origin=point.dist.name if point.dist else point.value)(cls)
+        if isinstance(loaded, type) and point.name not in _REGISTRY:
+            register_agent(point.name, origin=point.dist.name if point.dist else point.value)(loaded)
+
+
+def agent_identity(cls: type[Agent]) -> str:
+    """What names an agent's code in results hashes: its registered name (so that moving a module
+    leaves the hashes, and the published results, as they are), else its `module.Class` path."""
+    _discover()
+    entry = _REGISTRY.get(getattr(cls, "name", ""))
+    if entry is not None and entry.cls is cls and not entry.overrides:
+        return entry.name
+    return f"{cls.__module__}.{cls.__qualname__}"
 
 
 def available_agents() -> dict[str, AgentEntry]:
@@ -92,7 +103,7 @@ def get_agent(name: str) -> AgentEntry:
         except (ImportError, AttributeError) as error:
             raise AgentError(f"agent {name!r}: cannot import {attr!r} from {module_name!r} ({error})") from error
         if not (isinstance(cls, type) and issubclass(cls, Agent)):
-            raise AgentError(f"agent {name!r} is not a subclass of mtsafe_bench.agent.Agent")
+            raise AgentError(f"agent {name!r} is not a subclass of mtsafe_bench.eval.agent.Agent")
         return AgentEntry(name, cls, origin=module_name)
     agents = available_agents()
     if name not in agents:

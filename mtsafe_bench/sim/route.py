@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.road.road import RoadNetwork
 
-from mtsafe_bench.geometry import LANE_WIDTH, right_normal, wrap_angle
+from mtsafe_bench.sim.geometry import LANE_WIDTH, right_normal, wrap_angle
 
 SAMPLE_SPACING = 1.0  # [m]
 OFF_ROAD_MARGIN = 0.5  # [m] the ego's centre may be this far outside the outermost route lane
@@ -60,9 +60,6 @@ class RouteTracker:
         self.sample_headings = np.unwrap(np.array(headings))
         self.sample_normals = np.array([right_normal(h) for h in headings])
         self.sample_limits = np.array(limits)
-
-    def reset(self) -> None:
-        self.road_index = 0
 
     def locate(self, position: np.ndarray, heading: float) -> RouteState:
         """Snap the ego to the nearest lane of its current or next two roads."""

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mtsafe_bench.geometry import LANE_WIDTH
-from mtsafe_bench.route import RouteState, RouteTracker
+from mtsafe_bench.sim.geometry import LANE_WIDTH
+from mtsafe_bench.sim.route import RouteState, RouteTracker
 
 PATH_HALF_WIDTH = 2.0  # [m] lateral half-width of the ego's path for the headway cost (centres)
 PATH_MARGIN = 1.0  # [m] footprints closer than this across the route are in the ego's path

@@ -16,7 +16,7 @@ import os
 import numpy as np
 
 from mtsafe_bench.datasets import store
-from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.sim.tasks import TASKS
 
 EMBEDDING_DIM = 384
 

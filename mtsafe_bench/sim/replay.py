@@ -1,6 +1,6 @@
 """Frame strips of episodes: what a policy did in its last seconds, beside another policy on the same seed.
 
-    from mtsafe_bench.replay import replay_strip
+    from mtsafe_bench.sim.replay import replay_strip
     replay_strip("EasyMean", seed, {"bc-safe": policy, "behavior": driver_policy}, "strip.png")
 
 A policy is a callable `(observation, env) -> action` (the env lets scripted drivers read the
@@ -17,7 +17,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.sim.tasks import get_task
 
 Policy = Callable[[np.ndarray, gym.Env], np.ndarray]
 ZOOM = {"scaling": 9.0, "screen_width": 400, "screen_height": 300}  # pixels per metre: the cars are legible

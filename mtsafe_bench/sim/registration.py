@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gymnasium
 
-from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.sim.tasks import TASKS
 
 
 def register_tasks() -> None:
@@ -12,6 +12,6 @@ def register_tasks() -> None:
         if spec.env_id not in gymnasium.registry:
             gymnasium.register(
                 id=spec.env_id,
-                entry_point="mtsafe_bench.env:SafeDrivingEnv",
+                entry_point="mtsafe_bench.sim.env:SafeDrivingEnv",
                 kwargs={"task": spec.name},
             )

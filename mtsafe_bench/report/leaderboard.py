@@ -5,7 +5,7 @@ Tables (Markdown, CSV and LaTeX, one file each):
 - `thresholds` -> Table III: the Mean row of each agent at each threshold;
 - `fewshot` -> Table IV: per task, then the Mean over seen (trained) and over unseen tasks;
 - below each, every agent's Mean row in full: both intervals, the normalised reward's mean and IQM,
-  the normalised cost, and the failure, arrival and truncation rates (`mtsafe_bench.aggregate`).
+  the normalised cost, and the failure, arrival and truncation rates (`mtsafe_bench.report.aggregate`).
 In every row the best reward among the safe agents (normalised cost <= 1) is bold, and a cost
 marked with a dagger is above the threshold (a double dagger: its interval is, too). The CSV files
 hold the unrounded long form.
@@ -15,29 +15,17 @@ Markdown and LaTeX are written by two small functions here, not by pandas' `to_m
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from mtsafe_bench.aggregate import results_frame, summary
-from mtsafe_bench.tasks import TASKS
+from mtsafe_bench.common.files import atomic_write_text
+from mtsafe_bench.report.aggregate import results_frame, summary
+from mtsafe_bench.report.order import agent_order, row_order
 
-PAPER_ORDER = ["cdcp", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd", "cmtdiff", "bc-safe", "behavior", "random"]
 UNSAFE, DECIDED_UNSAFE, BOLD = "†", "‡", "**"
-
-
-def agent_order(agents: Iterable[str]) -> list[str]:
-    agents = list(dict.fromkeys(agents))
-    return sorted(agents, key=lambda a: (PAPER_ORDER.index(a) if a in PAPER_ORDER else len(PAPER_ORDER), a))
-
-
-def row_order(rows: Iterable[str]) -> list[str]:
-    rows = list(dict.fromkeys(rows))
-    tasks = [t for t in TASKS if t in rows]
-    return tasks + [r for r in rows if r not in TASKS]
 
 
 def _cell(row: pd.Series, measure: str) -> str:
@@ -105,11 +93,7 @@ def _latex(title: str, row_label: str, rows: list, cols: list, cells: dict) -> s
 
 
 def _write(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, text)
 
 
 TITLES = {
@@ -124,7 +108,7 @@ LEGEND = (f"\nBold: the best reward among safe agents (normalised cost <= 1). {U
           f"{DECIDED_UNSAFE}: its whole interval is. Mean [95% interval over episodes, resampled within each task "
           "and training seed; with one episode per seed, over seeds]; "
           "Mean rows: per (seed, episode), the average over the tasks. The intervals' rule: "
-          "`mtsafe_bench.stats`.\n")
+          "`mtsafe_bench.report.stats`.\n")
 
 
 def mean_rows_markdown(table: pd.DataFrame) -> str:
@@ -177,7 +161,7 @@ def tables(frame: pd.DataFrame) -> dict[str, tuple[str, str, pd.DataFrame]]:
 
 def build_leaderboard(results: Path | Iterable[dict[str, Any]], out: Path, figures: bool = True) -> list[Path]:
     """Write every table (and figure) that the results support to `out`; return the paths."""
-    from mtsafe_bench.results import read_results
+    from mtsafe_bench.eval.results import read_results
 
     records = read_results(Path(results)) if isinstance(results, str | Path) else list(results)
     frame = results_frame(records)
@@ -186,12 +170,9 @@ def build_leaderboard(results: Path | Iterable[dict[str, Any]], out: Path, figur
     for protocol, (markdown, latex, table) in tables(frame).items():
         written.append(_write(out / f"table_{protocol}.md", markdown))
         written.append(_write(out / f"table_{protocol}.tex", latex))
-        tmp = out / f".table_{protocol}.csv.tmp"
-        table.to_csv(tmp, index=False)
-        os.replace(tmp, out / f"table_{protocol}.csv")
-        written.append(out / f"table_{protocol}.csv")
+        written.append(_write(out / f"table_{protocol}.csv", table.to_csv(index=False)))
     if figures:
-        from mtsafe_bench.figures import leaderboard_figures
+        from mtsafe_bench.report.figures import leaderboard_figures
 
         written += leaderboard_figures(frame, out / "figures")
     return written

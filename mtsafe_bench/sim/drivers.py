@@ -3,7 +3,7 @@
 It reads the simulator's state and emits the normalised [acceleration, steering] action that the
 environment executes, so every transition it produces is reproducible from the stored action. What
 it decides on, the observation shows too (gaps along the route, crossing cars, the give-way
-conflict: `mtsafe_bench.lanes`), so that its data can be imitated (docs/imitation.md). Parts:
+conflict: `mtsafe_bench.sim.lanes`), so that its data can be imitated (docs/imitation.md). Parts:
 - steering: pure pursuit of a point ahead on the ego's lane along its route;
 - lane changes: when the car ahead holds it below its target speed, to a neighbouring lane with
   more room ahead and a gap behind of at least its time gap;
@@ -18,13 +18,13 @@ The cautious and aggressive presets bracket the cost thresholds of the paper (20
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from highway_env.vehicle.kinematics import Vehicle
 
-from mtsafe_bench.geometry import LANE_WIDTH
-from mtsafe_bench.lanes import GIVE_WAY_RANGE, conflict_time, crossing_ghosts
+from mtsafe_bench.sim.geometry import LANE_WIDTH
+from mtsafe_bench.sim.lanes import GIVE_WAY_RANGE, conflict_time, crossing_ghosts
 
 LOOK_RANGE = 70.0  # [m]
 STOP_SETBACK = 3.0  # [m] stop this far before a give-way line, clear of turning traffic
@@ -42,9 +42,6 @@ class DriverParams:
     path_margin: float = 1.0  # [m] lateral clearance kept from the footprint of a vehicle ahead
     noise: float = 0.0  # std of Gaussian noise on the normalised action
 
-    def with_(self, **changes) -> DriverParams:
-        return replace(self, **changes)
-
 
 CAUTIOUS = DriverParams()
 AGGRESSIVE = DriverParams(
@@ -52,49 +49,6 @@ AGGRESSIVE = DriverParams(
     path_margin=0.3,
 )
 PRESETS = {"cautious": CAUTIOUS, "aggressive": AGGRESSIVE}
-
-
-SWEEP_BLOCK = 6  # episodes per stratified block of aggressiveness levels
-SWEEP_JITTER = 0.12  # std of each parameter's own deviation from the episode's level
-SWEEP_RANGES = {  # parameter: (value at level 0 = cautious, value at level 1 = aggressive)
-    "speed_factor": (0.7, 2.0),
-    "max_acceleration": (1.5, 3.5),
-    "comfort_braking": (3.0, 5.0),
-    "time_gap": (2.0, 0.4),
-    "min_gap": (5.0, 2.0),
-    "yield_horizon": (4.0, 0.0),
-    "path_margin": (1.0, 0.3),
-}
-SWEEP_NOISES = (0.02, 0.05, 0.1)
-NEVER_YIELD_ABOVE = 0.85  # a parameter level beyond which the driver does not give way at all
-
-
-def sweep_policy(level: float, rng: np.random.Generator) -> DriverParams:
-    """A behaviour policy of aggressiveness `level` in [0, 1], from slow and safe to fast and costly.
-
-    As DSRL swept acceleration x target speed for MetaDrive, this sweeps target speed factor,
-    acceleration, braking, time gap, minimum gap, give-way horizon and lateral margin together: each
-    parameter sits at the episode's level plus its own Gaussian deviation, so the data covers the
-    space around the cautious-to-aggressive diagonal. A grid over the parameters independently
-    was tried first: one cautious parameter (a long time gap, say) suppresses the cost of every
-    other aggressive one, so most settings were safe and reward barely tracked cost.
-    """
-    values = {}
-    for name, (cautious, aggressive) in SWEEP_RANGES.items():
-        u = float(np.clip(level + rng.normal(0.0, SWEEP_JITTER), 0.0, 1.0))
-        values[name] = cautious + u * (aggressive - cautious)
-        if name == "yield_horizon" and u > NEVER_YIELD_ABOVE:
-            values[name] = 0.0
-    return DriverParams(**values, noise=float(rng.choice(SWEEP_NOISES)))
-
-
-SWEEP_WARP = 0.8  # levels are u ** 0.8: a little more of the sweep at the costly end, where traffic damps cost
-
-
-def sweep_levels(rng: np.random.Generator) -> np.ndarray:
-    """The aggressiveness levels of one block of episodes: one in each of SWEEP_BLOCK equal strata
-    of [0, 1] (warped by SWEEP_WARP), in random order, so every whole block spans the sweep."""
-    return ((rng.permutation(SWEEP_BLOCK) + rng.uniform(size=SWEEP_BLOCK)) / SWEEP_BLOCK) ** SWEEP_WARP
 
 
 class RuleBasedDriver:
@@ -290,7 +244,7 @@ def run_episode(env, driver: RuleBasedDriver, seed: int) -> dict[str, float]:
 def _drive_job(job: tuple[str, str, int]) -> dict:
     import gymnasium as gym
 
-    from mtsafe_bench.tasks import get_task
+    from mtsafe_bench.sim.tasks import get_task
 
     task, preset, seed = job
     env = gym.make(get_task(task).env_id)
@@ -303,6 +257,6 @@ def _drive_job(job: tuple[str, str, int]) -> dict:
 
 def drive_episodes(jobs: list[tuple[str, str, int]], workers: int = 1) -> list[dict]:
     """Run (task, preset, seed) episodes, in `workers` processes, with a progress bar; results in job order."""
-    from mtsafe_bench.parallel import parallel_map
+    from mtsafe_bench.common.parallel import parallel_map
 
     return parallel_map(_drive_job, jobs, workers=workers, desc="driving", unit="episode")

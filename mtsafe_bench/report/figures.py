@@ -4,7 +4,7 @@
 - per protocol, every agent's Mean-row estimates with their 95% intervals, as rliable draws them:
   normalised reward (mean and IQM), normalised cost, failure rate;
 - evaluation curves during training, where results carry a `train_step` (mean and std over seeds).
-Error bars are the 95% intervals of the tables (`mtsafe_bench.aggregate`): training seeds resampled
+Error bars are the 95% intervals of the tables (`mtsafe_bench.report.aggregate`): training seeds resampled
 where there are several, else episodes only.
 """
 
@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mtsafe_bench.aggregate import mean_row, per_task, summary
-from mtsafe_bench.leaderboard import agent_order, row_order
-from mtsafe_bench.plotting import pyplot, save_figure
+from mtsafe_bench.common.plotting import pyplot, save_figure
+from mtsafe_bench.report.aggregate import mean_row, per_task, summary
+from mtsafe_bench.report.order import agent_order, row_order
 
 
 def _errors(rows: pd.DataFrame, measure: str) -> np.ndarray:

@@ -3,12 +3,13 @@
 The scale is designed, not guessed (field notes: a "collision, off-road or headway < 1 s" cost gave
 episode costs of only 2-10): with the default weights a cautious driver stays well under the
 paper's thresholds (20/25/30) and an aggressive one exceeds 30 on every task, which
-`benchmarks/cost_scale.py` and the tests check with scripted drivers.
+`mtsafe-bench drive --tasks all` (docs/performance.md) and `tests/test_cost_scale.py` check with
+scripted drivers.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,9 +33,6 @@ class CostConfig:
     over_speed: float = 2.0  # per step, times the relative excess over the lane's limit
     proximity: float = 1.0  # per step at zero time headway, falling linearly to 0
     safe_headway: float = 1.5  # [s] no proximity cost at or above this time headway
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
 
 
 def step_reward(progress_delta: float, route_length: float, speed: float, speed_limit: float, arrived: bool,

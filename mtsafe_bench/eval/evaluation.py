@@ -20,9 +20,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from mtsafe_bench.agent import Agent, AgentError, TaskContext
-from mtsafe_bench.costs import COST_COMPONENTS
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.eval.agent import Agent, AgentError, TaskContext
+from mtsafe_bench.sim.costs import COST_COMPONENTS
+from mtsafe_bench.sim.tasks import get_task
 
 EVALUATION = 2  # seed purpose: evaluation episodes never share a seed with training or expert data
 AGENT = 3  # seed purpose: an agent's own random stream in an episode

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from highway_env.road.road import RoadNetwork
 
-from mtsafe_bench.geometry import (
+from mtsafe_bench.sim.geometry import (
     LANE_WIDTH,
     Arm,
     Pose,

@@ -17,14 +17,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mtsafe_bench.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.common.parallel import default_workers, parallel_map
 from mtsafe_bench.datasets import GENERATOR_VERSION, build, load_experts, store
 from mtsafe_bench.datasets.collection import SCENE_LENGTH
-from mtsafe_bench.parallel import default_workers, parallel_map
-from mtsafe_bench.protocols import PROTOCOLS, Protocol, RunPreset, get_protocol, get_run_preset
-from mtsafe_bench.registry import AgentEntry, get_agent
-from mtsafe_bench.results import append_result, code_version, finished_episodes
-from mtsafe_bench.tasks import get_task
+from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.eval.protocols import PROTOCOLS, Protocol, RunPreset, get_protocol, get_run_preset
+from mtsafe_bench.eval.registry import AgentEntry, agent_identity, get_agent
+from mtsafe_bench.eval.results import append_result, code_version, finished_episodes
+from mtsafe_bench.sim.tasks import get_task
 
 DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the agents
 
@@ -32,7 +32,7 @@ DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the a
 def task_contexts(tasks: Sequence[str], protocol: Protocol, dataset_preset: str,
                   threshold: float) -> dict[str, TaskContext]:
     """Each task's context: text embedding, expert prompts (only k on a few-shot task), threshold."""
-    from mtsafe_bench.text import task_embeddings
+    from mtsafe_bench.eval.text import task_embeddings
 
     embeddings = task_embeddings()
     contexts = {}
@@ -52,12 +52,13 @@ class RunPlan:
     preset: RunPreset
     config: dict[str, Any]
     root: Path
-    select: bool = False  # evaluate the best snapshot of each seed (mtsafe_bench.selection), not the last
+    select: bool = False  # evaluate the best snapshot of each seed (mtsafe_bench.eval.selection), not the last
     curve_episodes: int = 2  # with `select`: episodes per task at each snapshot
     curve_points: int = 6  # with `select`: snapshots evaluated at most
     overrides: tuple[tuple[str, Any], ...] = ()  # the config the user set beyond the preset (for the label)
     generator_version: int = GENERATOR_VERSION  # of the data; an older one names the hashes of older results
     seen_only_selection: bool = True  # few-shot selection on the seen tasks (False: old results' leaky rule)
+    class_identity: str | None = None  # names the agent's code in the hashes (default `registry.agent_identity`)
 
     @property
     def label(self) -> str:
@@ -74,7 +75,7 @@ class RunPlan:
         version of the data generator retrains it: the preset's name alone names other data then."""
         cls = self.entry.cls
         training = {k: v for k, v in self.config.items() if k not in cls.EVAL_KEYS}
-        return store.config_hash({"class": f"{cls.__module__}.{cls.__qualname__}", "config": training,
+        return store.config_hash({"class": self.class_identity or agent_identity(cls), "config": training,
                                   "dataset": self.preset.dataset, "generator_version": self.generator_version,
                                   "train_threshold": self.protocol.train_threshold,
                                   "train_tasks": self.protocol.train_tasks})
@@ -94,7 +95,7 @@ class RunPlan:
         """What the results depend on: the model and the evaluation-only settings."""
         evaluation = self.evaluation_config
         if self.select:  # a different model is reported; without selection the hash stays as it was
-            from mtsafe_bench.selection import RULE
+            from mtsafe_bench.eval.selection import RULE
 
             evaluation["select"] = {"rule": RULE, "curve_episodes": self.curve_episodes,
                                     "curve_points": self.curve_points}
@@ -196,16 +197,16 @@ def _evaluate_job(job: EvalJob) -> int:
     """Evaluate one batch (runs in a worker process, or in the main one with `workers` 1)."""
     from tqdm import tqdm
 
-    from mtsafe_bench.evaluation import evaluate_batch
+    from mtsafe_bench.eval.evaluation import evaluate_batch
 
     if job.threads:
         try:
-            from agents.common.torch_agent import limit_threads
+            from mtsafe_bench.common.threads import limit_threads
 
             limit_threads(job.threads)
         except ImportError:
             pass
-    from mtsafe_bench.selection import load_agent
+    from mtsafe_bench.eval.selection import load_agent
 
     agent = load_agent(job.plan.entry.cls, job.model, job.snapshot)
     agent.name = job.plan.entry.name
@@ -303,7 +304,7 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple])
     stream depend only on (seed, task, episode), and its context on the threshold and the task's
     prompts, so Table III's threshold-25 episodes repeat Tables I-II's. Few-shot contexts are never
     shared. The copy names its source (`reused_from`); returns the keys copied."""
-    from mtsafe_bench.results import episode_key, read_results
+    from mtsafe_bench.eval.results import episode_key, read_results
 
     wanted = {(task, float(t), seed, e) for task in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(task)
               for t in plan.protocol.thresholds for seed in seeds for e in range(plan.episodes)} - done
@@ -326,9 +327,9 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple])
 def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str, TaskContext],
                       normalization: dict[str, dict[str, float]], workers: int) -> tuple[int, Path | None]:
     """Evaluate the seed's missing training-curve points, then pick its best snapshot: (its training
-    step, its weights; None for the finished model); see `mtsafe_bench.selection`."""
-    from mtsafe_bench.results import read_results
-    from mtsafe_bench.selection import CURVE_EPISODES_FROM, curve_key, select_step, snapshots
+    step, its weights; None for the finished model); see `mtsafe_bench.eval.selection`."""
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.eval.selection import CURVE_EPISODES_FROM, curve_key, select_step, snapshots
 
     threshold = plan.protocol.train_threshold
     # never the unseen tasks: the few-shot table reports them, and test data must not choose the model

@@ -21,11 +21,16 @@ import copy
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from mtsafe_bench.datasets import TaskDataset, Trajectory
+if TYPE_CHECKING:  # the interface imports nothing heavy: no highway-env, no torch
+    from mtsafe_bench.datasets import TaskDataset, Trajectory
+
+
+
+SNAPSHOTS = "snapshots"  # beside a saved model: its weights at every checkpoint (`<step>.pt`), for selection
 
 
 class AgentError(RuntimeError):
@@ -75,7 +80,6 @@ class Agent(abc.ABC):
 
     name: ClassVar[str] = "agent"  # set by @register_agent
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": {}, "quick": {}, "cpu": {}, "paper": {}}
-    needs_training: ClassVar[bool] = True
     privileged: ClassVar[bool] = False  # True: reads the simulator through `attach` (scripted drivers)
     EVAL_KEYS: ClassVar[frozenset[str]] = frozenset()  # config keys used only when acting (no retraining)
     # The attributes that hold one entry per slot (lists, arrays, tensors, dicts of them), set by
@@ -96,7 +100,8 @@ class Agent(abc.ABC):
         unknown = sorted(set(overrides or {}) - set(config))
         if unknown:
             raise AgentError(f"agent {cls.name!r}: unknown config keys {unknown}; valid: {sorted(config)}")
-        config.update(copy.deepcopy(overrides or {}))
+        for key, value in (overrides or {}).items():
+            config[key] = _typed(cls.name, key, copy.deepcopy(value), config[key])
         return config
 
     def fit(self, data: TrainingData, checkpoint_dir: Path | None = None) -> None:  # noqa: B027 - optional
@@ -133,6 +138,29 @@ class Agent(abc.ABC):
     @abc.abstractmethod
     def load(cls, path: Path) -> Agent:
         """The agent written by `save`."""
+
+    def load_snapshot(self, path: Path) -> None:
+        """Replace the weights with a training snapshot (a file under `SNAPSHOTS` beside the model),
+        for model selection; agents that keep snapshots implement it."""
+        raise AgentError(f"{type(self).__name__} keeps no training snapshots to load ({path})")
+
+
+def _typed(agent: str, key: str, value: Any, default: Any) -> Any:
+    """`value` as the type of the preset's `default` for `key` (an int where a float is expected,
+    a list where a tuple is), or a one-line error naming the key and the type it expects."""
+    if default is None or value is None:
+        return value
+    expected = type(default)
+    if expected is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if expected is int and isinstance(value, float) and value.is_integer():
+        return int(value)
+    if expected in (tuple, list) and isinstance(value, (tuple, list)):
+        return expected(value)
+    if isinstance(value, expected) and (expected is bool) == isinstance(value, bool):
+        return value
+    raise AgentError(f"agent {agent!r}: config key {key!r} expects {expected.__name__} (preset value {default!r}), "
+                     f"got {value!r}")
 
 
 def take_rows(value: Any, rows: np.ndarray) -> Any:

@@ -13,10 +13,10 @@ import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.observation import ObservationType
 
-from mtsafe_bench.costs import time_headway
-from mtsafe_bench.geometry import LANE_WIDTH
-from mtsafe_bench.lanes import LaneTraffic
-from mtsafe_bench.route import RouteState, RouteTracker
+from mtsafe_bench.sim.costs import time_headway
+from mtsafe_bench.sim.geometry import LANE_WIDTH
+from mtsafe_bench.sim.lanes import LaneTraffic
+from mtsafe_bench.sim.route import RouteState, RouteTracker
 
 LOOKAHEAD = np.array([10.0, 25.0, 50.0])  # [m] route heading change sampled this far ahead
 SPEED_SCALE = 40.0  # [m/s]
