@@ -120,7 +120,10 @@ def mean_rows_markdown(table: pd.DataFrame) -> str:
              "| row | agent | threshold | reward | reward, seeds resampled | cost | cost, seeds resampled | "
              "normalised reward | IQM | normalised cost | safe | failed | arrived | truncated | tasks x episodes "
              "|", "|" + "---|" * 15]
-    for _, r in rows.sort_values(["task", "threshold"], ascending=[True, False], kind="stable").iterrows():
+    rank = {agent: i for i, agent in enumerate(agent_order(rows["agent"]))}
+    rows = rows.assign(rank=rows["agent"].map(rank))
+    rows = rows.sort_values(["task", "threshold", "rank"], ascending=[True, False, True], kind="stable")
+    for _, r in rows.iterrows():
         seeds = {m: (f"[{r[f'{m}_seeds_low']:.2f}, {r[f'{m}_seeds_high']:.2f}]" if pd.notna(r[f"{m}_seeds_low"])
                      else "–") for m in ("reward", "cost")}
         lines.append(
