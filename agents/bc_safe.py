@@ -8,22 +8,37 @@ Loss: mean squared error between the deterministic tanh policy and the dataset a
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from mtsafe_agents.common.data import MultiTaskTransitions
-from mtsafe_agents.common.networks import Normalizer, TaskEncoder, mlp
-from mtsafe_agents.common.torch_agent import TorchAgent, adam
-from mtsafe_agents.common.trainer import train
 from torch import nn
 
+from mtsafe_agents.common.data import MultiTaskTransitions
+from mtsafe_agents.common.networks import Normalizer, TaskEncoder, mlp
+from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets
+from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.registry import register_agent
 
-_BASE = {"hidden": 256, "layers": 3, "task_dim": 16, "lr": 1e-3, "batch_size": 256, "steps": 3000,
-         "checkpoint_every": 1000, "device": "cpu"}
+
+@dataclass(frozen=True)
+class BCSafeConfig:
+    """BC-Safe's hyper-parameters; the defaults are the `quick` preset."""
+
+    hidden: int = 256  # width of each hidden layer of the policy MLP
+    layers: int = 3  # hidden layers
+    task_dim: int = 16  # size of the task-ID embedding concatenated to the observation
+    lr: float = 1e-3  # Adam step size
+    batch_size: int = 256  # transitions per step, drawn across the training tasks
+    steps: int = 3000  # training steps
+    checkpoint_every: int = 1000  # steps between checkpoints (and model-selection snapshots)
+    device: str = "cpu"
+
+
+QUICK = BCSafeConfig()
 
 
 class BCPolicy(nn.Module):
@@ -43,12 +58,10 @@ class BCSafeAgent(TorchAgent):
 
     SLOT_STATE = ("_task_ids",)
 
-    PRESETS = {
-        "tiny": {**_BASE, "hidden": 32, "layers": 2, "batch_size": 36, "steps": 40, "checkpoint_every": 20},
-        "quick": dict(_BASE),
-        "cpu": {**_BASE, "steps": 20000, "checkpoint_every": 2000},
-        "paper": {**_BASE, "hidden": 256, "layers": 2, "batch_size": 512, "steps": 100000, "checkpoint_every": 5000},
-    }
+    PRESETS = config_presets(
+        tiny=replace(QUICK, hidden=32, layers=2, batch_size=36, steps=40, checkpoint_every=20), quick=QUICK,
+        cpu=replace(QUICK, steps=20000, checkpoint_every=2000),
+        paper=replace(QUICK, layers=2, batch_size=512, steps=100000, checkpoint_every=5000))
 
     def build(self, spec: dict[str, Any]) -> None:
         c = self.config

@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+from torch import nn
+
 from mtsafe_agents.common.diffusion import Guidance
 from mtsafe_agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
 from mtsafe_agents.common.torch_agent import adam
-from torch import nn
-
 from mtsafe_bench.eval.registry import register_agent
 
 

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from mtsafe_agents.common.networks import mlp
-from mtsafe_agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
 from torch import nn
 
+from mtsafe_agents.common.networks import mlp
+from mtsafe_agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
 from mtsafe_bench.eval.registry import register_agent
 
 

@@ -11,7 +11,6 @@ with all-or-none condition dropout.
 from __future__ import annotations
 
 from mtsafe_agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
-
 from mtsafe_bench.eval.registry import register_agent
 
 # paper: MTDiff's published K = 200 and 0.25 condition dropout; the backbone and widths of the CDCP

@@ -17,37 +17,60 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from mtsafe_agents.common.baselines import task_indices
-from mtsafe_agents.common.networks import Normalizer, TanhGaussian, TanhGaussianHead, TaskEncoder
-from mtsafe_agents.common.sequences import discounted_to_go
-from mtsafe_agents.common.torch_agent import TorchAgent, adam
-from mtsafe_agents.common.trainer import train
 from torch import nn
 from transformers import GPT2Config, GPT2Model
 
+from mtsafe_agents.common.baselines import task_indices
+from mtsafe_agents.common.networks import Normalizer, TanhGaussian, TanhGaussianHead, TaskEncoder
+from mtsafe_agents.common.sequences import discounted_to_go
+from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets
+from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.registry import register_agent
 from mtsafe_bench.sim.tasks import get_task
 
+
 # `paper`: OSRL's CDT defaults for its MetaDrive tasks (the public reference of the paper's baselines)
-PAPER = {
-    "embedding_dim": 128, "layers": 3, "heads": 8, "inner": 512, "context": 10, "dropout": 0.1, "task_dim": 16,
-    "lr": 1e-4, "weight_decay": 1e-4, "betas": [0.9, 0.999], "clip_grad": 0.25, "warmup_steps": 500,
-    "batch_size": 2048, "steps": 200_000, "reward_scale": 0.1, "cost_scale": 1.0,
-    "init_temperature": 0.1, "temperature_lr": 1e-4, "target_return_factor": 1.0,
-    "checkpoint_every": 5000, "device": "auto",
-}
-# cpu: a narrower model, batch 128; no dropout (a third of the step time on 2 cores, as for CDCP's cpu preset)
-CPU = {**PAPER, "embedding_dim": 64, "heads": 4, "inner": 256, "dropout": 0.0, "batch_size": 128, "lr": 3e-4,
-       "steps": 8000, "checkpoint_every": 1000, "device": "cpu"}
-QUICK = {**CPU, "layers": 2, "steps": 1500, "checkpoint_every": 500}
-TINY = {**QUICK, "embedding_dim": 32, "heads": 2, "inner": 64, "layers": 1, "context": 4,
-        "task_dim": 8, "batch_size": 16, "lr": 1e-3, "warmup_steps": 10, "steps": 40, "checkpoint_every": 20}
+@dataclass(frozen=True)
+class MTCDTConfig:
+    """MTCDT's hyper-parameters; the defaults are the `paper` preset."""
+
+    embedding_dim: int = 128  # width of the GPT-2 tokens
+    layers: int = 3  # transformer blocks
+    heads: int = 8  # attention heads
+    inner: int = 512  # width of each block's MLP
+    context: int = 10  # (R, C, s, a) steps the transformer sees
+    dropout: float = 0.1
+    task_dim: int = 16  # size of the task-ID embedding added to the state tokens
+    lr: float = 1e-4
+    weight_decay: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.999)  # AdamW's
+    clip_grad: float = 0.25  # gradient-norm clip (0: none)
+    warmup_steps: int = 500  # linear learning-rate warm-up
+    batch_size: int = 2048  # windows per step, drawn across the training tasks
+    steps: int = 200_000
+    reward_scale: float = 0.1  # returns-to-go are multiplied by it
+    cost_scale: float = 1.0  # costs-to-go likewise
+    init_temperature: float = 0.1  # initial entropy temperature of the action head
+    temperature_lr: float = 1e-4  # its step size (tuned towards an entropy of -|A|)
+    target_return_factor: float = 1.0  # the target return at evaluation, times the frontier return at the threshold
+    checkpoint_every: int = 5000  # steps between checkpoints (and model-selection snapshots)
+    device: str = "auto"
+
+
+# `cpu`: a narrower model, batch 128; no dropout (a third of the step time on 2 cores, as for CDCP's cpu preset)
+PAPER = MTCDTConfig()
+CPU = replace(PAPER, embedding_dim=64, heads=4, inner=256, dropout=0.0, batch_size=128, lr=3e-4, steps=8000,
+              checkpoint_every=1000, device="cpu")
+QUICK = replace(CPU, layers=2, steps=1500, checkpoint_every=500)
+TINY = replace(QUICK, embedding_dim=32, heads=2, inner=64, layers=1, context=4, task_dim=8, batch_size=16, lr=1e-3,
+               warmup_steps=10, steps=40, checkpoint_every=20)
 
 
 class CDTModel(nn.Module):
@@ -132,7 +155,7 @@ def target_return(frontier: Sequence[Sequence[float]], threshold: float) -> floa
 class MTCDTAgent(TorchAgent):
     """Multi-task Constrained Decision Transformer: (R, C, s, a) tokens, stochastic head, threshold as cost target."""
 
-    PRESETS = {"tiny": TINY, "quick": QUICK, "cpu": CPU, "paper": PAPER}
+    PRESETS = config_presets(tiny=TINY, quick=QUICK, cpu=CPU, paper=PAPER)
     EVAL_KEYS = frozenset({"target_return_factor", "device"})
     SLOT_STATE = ("_task_ids", "return_to_go", "cost_to_go", "window")
 

@@ -14,33 +14,51 @@ Equations as implemented and deviations: docs/agents.md.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import torch
-from mtsafe_agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
-from mtsafe_agents.common.data import InitialStates, MultiTaskTransitions
-from mtsafe_agents.common.networks import GaussianPolicy, Normalizer, TaskMLP
-from mtsafe_agents.common.torch_agent import adam
-from mtsafe_agents.common.trainer import train
 from torch import nn
 from torch.nn import functional as F
 
+from mtsafe_agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
+from mtsafe_agents.common.data import InitialStates, MultiTaskTransitions
+from mtsafe_agents.common.networks import GaussianPolicy, Normalizer, TaskMLP
+from mtsafe_agents.common.torch_agent import adam, config_presets
+from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.registry import register_agent
 
+
 # `paper`: OSRL's COptiDICE defaults (the public reference of the paper's baselines)
-PAPER = {
-    "actor_hidden": [256, 256], "critic_hidden": [256, 256], "task_dim": 16, "alpha": 0.5, "gamma": 0.99,
-    "cost_ub_epsilon": 0.01, "actor_lr": 1e-4, "critic_lr": 1e-4, "scalar_lr": 1e-4,
-    "reward_scale": 0.1, "cost_scale": 1.0, "batch_size": 512, "steps": 300_000, "checkpoint_every": 5000,
-    "device": "auto",
-}
-# cpu: batch 256, 40k steps: about 11 minutes on 2 cores (benchmarks/baseline_speed.py)
-CPU = {**PAPER, "batch_size": 256, "steps": 40_000, "checkpoint_every": 4000, "device": "cpu"}
-QUICK = {**CPU, "actor_hidden": [128, 128], "critic_hidden": [128, 128], "steps": 3000, "checkpoint_every": 1000}
-TINY = {**QUICK, "actor_hidden": [32, 32], "critic_hidden": [32, 32], "task_dim": 8, "batch_size": 32,
-        "actor_lr": 1e-3, "critic_lr": 1e-3, "scalar_lr": 1e-3, "steps": 40, "checkpoint_every": 20}
+@dataclass(frozen=True)
+class MTCOptiDICEConfig:
+    """MTCOptiDICE's hyper-parameters; the defaults are the `paper` preset."""
+
+    actor_hidden: tuple[int, ...] = (256, 256)  # hidden widths of the tanh-Gaussian actor
+    critic_hidden: tuple[int, ...] = (256, 256)  # hidden widths of the nu and chi networks
+    task_dim: int = 16  # size of the task-ID embedding concatenated to the observation
+    alpha: float = 0.5  # weight of the f-divergence to the data distribution
+    gamma: float = 0.99  # discount of reward and cost
+    cost_ub_epsilon: float = 0.01  # slack of the upper bound on the policy's cost
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-4
+    scalar_lr: float = 1e-4  # step size of the Lagrange multiplier lambda and of tau
+    reward_scale: float = 0.1  # rewards are multiplied by it before training
+    cost_scale: float = 1.0  # costs likewise (and the budget with them)
+    batch_size: int = 512  # transitions per step, drawn across the training tasks
+    steps: int = 300_000
+    checkpoint_every: int = 5000  # steps between checkpoints (and model-selection snapshots)
+    device: str = "auto"
+
+
+# `cpu`: batch 256, 40k steps: about 11 minutes on 2 cores (benchmarks/baseline_speed.py)
+PAPER = MTCOptiDICEConfig()
+CPU = replace(PAPER, batch_size=256, steps=40_000, checkpoint_every=4000, device="cpu")
+QUICK = replace(CPU, actor_hidden=(128, 128), critic_hidden=(128, 128), steps=3000, checkpoint_every=1000)
+TINY = replace(QUICK, actor_hidden=(32, 32), critic_hidden=(32, 32), task_dim=8, batch_size=32, actor_lr=1e-3,
+               critic_lr=1e-3, scalar_lr=1e-3, steps=40, checkpoint_every=20)
 
 _ONE = math.log(math.e - 1.0)  # softplus^-1(1): lambda and tau start at 1
 
@@ -85,7 +103,7 @@ class COptiDICENet(nn.Module):
 class MTCOptiDICEAgent(TaskIDPolicyAgent):
     """Multi-task COptiDICE: stationary-distribution correction with a cost upper bound, weighted BC."""
 
-    PRESETS = {"tiny": TINY, "quick": QUICK, "cpu": CPU, "paper": PAPER}
+    PRESETS = config_presets(tiny=TINY, quick=QUICK, cpu=CPU, paper=PAPER)
     EVAL_KEYS = frozenset({"device"})
 
     def build(self, spec: dict[str, Any]) -> None:

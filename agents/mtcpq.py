@@ -15,36 +15,60 @@ from __future__ import annotations
 import copy
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import torch
+from torch import nn
+
 from mtsafe_agents.common.baselines import TaskIDPolicyAgent, discounted_budget, mean_episode_length
 from mtsafe_agents.common.data import MultiTaskTransitions
 from mtsafe_agents.common.networks import CriticEnsemble, GaussianPolicy, Normalizer, TaskMLP
-from mtsafe_agents.common.torch_agent import adam
+from mtsafe_agents.common.torch_agent import adam, config_presets
 from mtsafe_agents.common.trainer import train
-from torch import nn
-
 from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.registry import register_agent
 
-# `paper`: OSRL's CPQ defaults for its MetaDrive tasks (200k steps) - the public reference the paper's
-# baselines build on
-PAPER = {
-    "actor_hidden": [256, 256], "critic_hidden": [256, 256], "vae_hidden": 400, "task_dim": 16,
-    "reward_critics": 2, "cost_critics": 2, "gamma": 0.99, "tau": 0.005, "vae_kl_weight": 0.5,
-    "ood_samples": 10, "ood_quantile": 0.75, "ood_threshold_scale": 1.5, "alpha_max": 1.0,
-    "actor_lr": 1e-4, "critic_lr": 1e-3, "alpha_lr": 1e-3, "vae_lr": 1e-3,
-    "reward_scale": 0.1, "cost_scale": 1.0, "batch_size": 512, "steps": 200_000, "checkpoint_every": 5000,
-    "device": "auto",
-}
-# cpu: batch 256 and 15k steps fit the 30-minute budget on 2 cores (benchmarks/baseline_speed.py)
-CPU = {**PAPER, "batch_size": 256, "steps": 15_000, "checkpoint_every": 1500, "device": "cpu"}
-QUICK = {**CPU, "actor_hidden": [128, 128], "critic_hidden": [128, 128], "vae_hidden": 128, "steps": 2000,
-         "checkpoint_every": 500}
-TINY = {**QUICK, "actor_hidden": [32, 32], "critic_hidden": [32, 32], "vae_hidden": 32, "task_dim": 8,
-        "ood_samples": 4, "batch_size": 32, "steps": 40, "checkpoint_every": 20}
+
+@dataclass(frozen=True)
+class MTCPQConfig:
+    """MTCPQ's hyper-parameters; the defaults are the `paper` preset."""
+
+    actor_hidden: tuple[int, ...] = (256, 256)  # hidden widths of the tanh-Gaussian actor
+    critic_hidden: tuple[int, ...] = (256, 256)  # hidden widths of every reward and cost critic
+    vae_hidden: int = 400  # width of the conditional VAE that scores actions as out of distribution
+    task_dim: int = 16  # size of the task-ID embedding concatenated to the observation
+    reward_critics: int = 2  # reward critics (the minimum is used)
+    cost_critics: int = 2  # cost critics (the maximum is used)
+    gamma: float = 0.99  # discount of reward and cost
+    tau: float = 0.005  # soft update rate of the target critics
+    vae_kl_weight: float = 0.5  # weight of the VAE's KL term
+    ood_samples: int = 10  # actor samples per state scored by the VAE
+    ood_quantile: float = 0.75  # per-task quantile of the VAE's KL above which an action is OOD
+    ood_threshold_scale: float = 1.5  # the OOD cost target, times the task's discounted budget
+    alpha_max: float = 1.0  # upper bound of the OOD penalty's dual variable
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    alpha_lr: float = 1e-3  # dual step size
+    vae_lr: float = 1e-3
+    reward_scale: float = 0.1  # rewards are multiplied by it before the critics see them
+    cost_scale: float = 1.0  # costs likewise (and the budget with them)
+    batch_size: int = 512  # transitions per step, drawn across the training tasks
+    steps: int = 200_000
+    checkpoint_every: int = 5000  # steps between checkpoints (and model-selection snapshots)
+    device: str = "auto"
+
+
+# `paper`: OSRL's CPQ defaults for its MetaDrive tasks (200k steps), the public reference the paper's
+# baselines build on; `cpu`: batch 256 and 15k steps fit the 30-minute budget on 2 cores
+# (benchmarks/baseline_speed.py)
+PAPER = MTCPQConfig()
+CPU = replace(PAPER, batch_size=256, steps=15_000, checkpoint_every=1500, device="cpu")
+QUICK = replace(CPU, actor_hidden=(128, 128), critic_hidden=(128, 128), vae_hidden=128, steps=2000,
+                checkpoint_every=500)
+TINY = replace(QUICK, actor_hidden=(32, 32), critic_hidden=(32, 32), vae_hidden=32, task_dim=8, ood_samples=4,
+               batch_size=32, steps=40, checkpoint_every=20)
 
 
 def gaussian_kl(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
@@ -136,7 +160,7 @@ def frozen(*modules: nn.Module) -> Iterator[None]:
 class MTCPQAgent(TaskIDPolicyAgent):
     """Multi-task CPQ: cost critic pushed up on CVAE-flagged OOD actions, Q_r masked where Q_c is over budget."""
 
-    PRESETS = {"tiny": TINY, "quick": QUICK, "cpu": CPU, "paper": PAPER}
+    PRESETS = config_presets(tiny=TINY, quick=QUICK, cpu=CPU, paper=PAPER)
     EVAL_KEYS = frozenset({"device"})
 
     def build(self, spec: dict[str, Any]) -> None:

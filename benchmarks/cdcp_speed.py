@@ -17,8 +17,8 @@ import statistics
 import time
 
 import torch
-from mtsafe_agents.common.diffusion import condition_masks, diffusion_loss
 
+from mtsafe_agents.common.diffusion import condition_masks, diffusion_loss
 from mtsafe_bench.datasets import build
 from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.evaluation import evaluate_episodes

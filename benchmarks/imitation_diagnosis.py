@@ -29,10 +29,10 @@ from dataclasses import replace
 import gymnasium as gym
 import numpy as np
 import torch
-from mtsafe_agents.common.networks import Normalizer, mlp
 from torch import nn
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
+from mtsafe_agents.common.networks import Normalizer, mlp
 from mtsafe_bench.datasets import Preset, load_dataset
 from mtsafe_bench.datasets.sweep import sweep_policy
 from mtsafe_bench.eval.evaluation import evaluation_seed

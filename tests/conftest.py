@@ -33,6 +33,7 @@ def fixed_batch_loss(agent, reference):
     noise and steps, all conditions given: the same measurement before and after training."""
     import numpy as np
     import torch
+
     from mtsafe_agents.common.diffusion import diffusion_loss
 
     saved, reference.rng = reference.rng, np.random.default_rng(123)

@@ -8,9 +8,9 @@ import textwrap
 import numpy as np
 import pytest
 import torch
-from mtsafe_agents.bc_safe import BCSafeAgent
 
 from conftest import OBS_SIZE, SMALL_TASKS
+from mtsafe_agents.bc_safe import BCSafeAgent
 from mtsafe_bench.cli import main
 from mtsafe_bench.datasets import build
 from mtsafe_bench.eval import registry

@@ -7,12 +7,12 @@ all nine tasks, and an interrupted fit resuming to the same model."""
 import numpy as np
 import pytest
 import torch
+
+from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions
 from mtsafe_agents.common.baselines import discounted_budget
 from mtsafe_agents.mtcdt import target_return
 from mtsafe_agents.mtcoptidice import optimal_correction, soft_chi, soft_chi_prime, soft_chi_prime_inverse
 from mtsafe_agents.mtcpq import cost_critic_loss, dual_step
-
-from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions
 from mtsafe_bench.datasets import build
 from mtsafe_bench.eval import registry
 from mtsafe_bench.eval.agent import TaskContext, TrainingData

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 import torch
+
+from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_agents.cdcp import CDCPAgent, GradSync, TaskWeights
 from mtsafe_agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
 from mtsafe_agents.common.sequences import discounted_to_go, sample_windows, task_windows
-
-from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_bench.datasets import build
 from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.protocols import get_protocol

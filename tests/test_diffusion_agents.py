@@ -4,11 +4,11 @@ differ from CDCP (imposed current state, inverse dynamics, guidance), save/load,
 import numpy as np
 import pytest
 import torch
+
+from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_agents.cdcp import CDCPAgent
 from mtsafe_agents.cmtdd import CMTDDAgent, InverseDynamics
 from mtsafe_agents.cmtdiff import CMTDiffAgent
-
-from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_bench.datasets import build
 from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.protocols import get_protocol

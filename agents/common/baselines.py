@@ -9,8 +9,8 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
-from mtsafe_agents.common.torch_agent import TorchAgent
 
+from mtsafe_agents.common.torch_agent import TorchAgent
 from mtsafe_bench.datasets import TaskDataset
 from mtsafe_bench.eval.agent import AgentError, TaskContext
 

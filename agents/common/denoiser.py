@@ -13,9 +13,10 @@ from __future__ import annotations
 import math
 
 import torch
-from mtsafe_agents.common.networks import mlp
 from torch import nn
 from transformers import GPT2Config, GPT2Model
+
+from mtsafe_agents.common.networks import mlp
 
 
 def sinusoidal(k: torch.Tensor, dim: int) -> torch.Tensor:

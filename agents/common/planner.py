@@ -22,15 +22,15 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
 from mtsafe_agents.common.denoiser import SequenceDenoiser
 from mtsafe_agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, diffusion_loss, sample
 from mtsafe_agents.common.networks import Normalizer
 from mtsafe_agents.common.sequences import PromptPool, TaskWindows, sample_windows, states_ahead, task_windows
 from mtsafe_agents.common.torch_agent import TorchAgent, adam
 from mtsafe_agents.common.trainer import train
-from torch import nn
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
-
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.sim.tasks import get_task
 

@@ -3,6 +3,7 @@ device, and saving/loading (config + shapes + one state dict, so a loaded agent 
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,11 @@ class TorchAgent(Agent):
         agent.history = payload.get("history", [])
         agent.net.eval()
         return agent
+
+
+def config_presets(**presets: Any) -> dict[str, dict[str, Any]]:
+    """An agent's PRESETS from instances of its config dataclass, one per preset name."""
+    return {name: asdict(config) for name, config in presets.items()}
 
 
 def adam(params, lr: float, weight_decay: float = 0.0, **options: Any) -> torch.optim.Optimizer:
