@@ -79,7 +79,7 @@ class PlannerConfig:
 
 
 # Sizes the diffusion planners share below `paper`, so that the three compare at equal cost. `cpu`
-# trains on the `cpu` datasets (6000 steps, under an hour of one core) (docs/agents.md, docs/performance.md).
+# trains on the `cpu` datasets, 6000 steps in under an hour of one core (docs/agents.md, docs/performance.md).
 CPU_SIZES: dict[str, Any] = dict(width=128, layers=3, inner=512, dropout=0.0, diffusion_steps=100, horizon=8,
                                  prompt_pairs=5, batch_per_task=16, lr=5e-4, sampler="ddim", sampling_steps=5,
                                  steps=6000, checkpoint_every=1000, device="cpu",

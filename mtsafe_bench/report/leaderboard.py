@@ -131,7 +131,7 @@ def mean_rows_markdown(table: pd.DataFrame) -> str:
             f"{_cell(r, 'cost')} | {seeds['cost']} | {_cell(r, 'normalized_reward')} | "
             f"{_interval(r, 'normalized_reward_iqm')} | {_cell(r, 'normalized_cost')} | {r['safe_verdict']} | "
             f"{_interval(r, 'failure', True)} | {_interval(r, 'arrival', True)} | {_interval(r, 'truncation', True)} | "
-            f"{r['tasks']} x {r['episodes']} ({r['seeds']} seeds) |")
+            f"{r['tasks']} x {r['episodes']} ({r['seeds']} seed{'s' * (r['seeds'] != 1)}) |")
     return "\n".join(lines) + "\n\n\"safe\": yes or no when the normalised cost's interval lies on one side of 1. " \
         "Failed: a collision or leaving the road; intervals of rates are Wilson's.\n"
 
