@@ -113,16 +113,16 @@ def row_statistics(group: pd.DataFrame) -> dict[str, Any]:
         return {"tasks": 0, "seeds": 0, "episodes": 0}
     row: dict[str, Any] = {"tasks": int(grid["task"].nunique()), "seeds": int(grid["seed"].nunique()),
                            "episodes": int(len(grid) / grid["task"].nunique())}
-    for measure in MEASURES:
-        values = cube(grid, measure)
+    cubes = {measure: cube(grid, measure) for measure in MEASURES}
+    for measure, values in cubes.items():
         per_pair = values.mean(axis=0)  # per (seed, episode): the average over the tasks
         row[f"{measure}_mean"] = float(values.mean())
         row[f"{measure}_std"] = float(per_pair.std(ddof=0))
         row[f"{measure}_low"], row[f"{measure}_high"] = episode_interval(values)
         row[f"{measure}_seeds_low"], row[f"{measure}_seeds_high"] = seed_interval(values)
-    values = cube(grid, "normalized_reward")
-    row["normalized_reward_iqm"] = float(iqm(values.ravel()))
-    row["normalized_reward_iqm_low"], row["normalized_reward_iqm_high"] = episode_interval(values, "iqm")
+    row["normalized_reward_iqm"] = float(iqm(cubes["normalized_reward"].ravel()))
+    row["normalized_reward_iqm_low"], row["normalized_reward_iqm_high"] = episode_interval(cubes["normalized_reward"],
+                                                                                          "iqm")
     for rate, column in (("failure", "failed"), ("arrival", "arrived"), ("truncation", "truncated")):
         hits, n = int(grid[column].astype(bool).sum()), len(grid)
         row[rate] = hits / n

@@ -28,21 +28,27 @@ from mtsafe_bench.report.order import agent_order, row_order
 UNSAFE, DECIDED_UNSAFE, BOLD = "†", "‡", "**"
 
 
+def _range(low: float, high: float, spec: str = ".2f") -> str:
+    return f"[{low:{spec}}, {high:{spec}}]"
+
+
+def _bracketed(value: float, low: float, high: float, spec: str = ".2f") -> str:
+    """'value [low, high]', or the value alone where there is no interval."""
+    return f"{value:{spec}} {_range(low, high, spec)}" if pd.notna(low) else f"{value:{spec}}"
+
+
 def _cell(row: pd.Series, measure: str) -> str:
-    """'mean [low, high]': the interval over episodes, or where a cell has one episode per seed the
-    one over seeds; the mean alone where there is neither."""
-    mean, low, high = row[f"{measure}_mean"], row[f"{measure}_low"], row[f"{measure}_high"]
+    """A measure's mean with its interval over episodes, or, where a cell has one episode per seed,
+    the one over seeds."""
+    low, high = row[f"{measure}_low"], row[f"{measure}_high"]
     if pd.isna(low):
         low, high = row[f"{measure}_seeds_low"], row[f"{measure}_seeds_high"]
-    return f"{mean:.2f} [{low:.2f}, {high:.2f}]" if pd.notna(low) else f"{mean:.2f}"
+    return _bracketed(row[f"{measure}_mean"], low, high)
 
 
 def _interval(row: pd.Series, column: str, percent: bool = False) -> str:
-    """'value [low, high]' for a column with `_low` / `_high` companions."""
-    value, low, high = row[column], row[f"{column}_low"], row[f"{column}_high"]
-    if percent:
-        return f"{value:.0%} [{low:.0%}, {high:.0%}]"
-    return f"{value:.2f} [{low:.2f}, {high:.2f}]" if pd.notna(low) else f"{value:.2f}"
+    """A column with its `_low` / `_high` companions."""
+    return _bracketed(row[column], row[f"{column}_low"], row[f"{column}_high"], ".0%" if percent else ".2f")
 
 
 def _wide(table: pd.DataFrame, row_key: str, col_key: str) -> tuple[list[str], list[str], dict]:
@@ -124,8 +130,8 @@ def mean_rows_markdown(table: pd.DataFrame) -> str:
     rows = rows.assign(rank=rows["agent"].map(rank))
     rows = rows.sort_values(["task", "threshold", "rank"], ascending=[True, False, True], kind="stable")
     for _, r in rows.iterrows():
-        seeds = {m: (f"[{r[f'{m}_seeds_low']:.2f}, {r[f'{m}_seeds_high']:.2f}]" if pd.notna(r[f"{m}_seeds_low"])
-                     else "–") for m in ("reward", "cost")}
+        seeds = {m: _range(r[f"{m}_seeds_low"], r[f"{m}_seeds_high"]) if pd.notna(r[f"{m}_seeds_low"]) else "–"
+                 for m in ("reward", "cost")}
         lines.append(
             f"| {r['task']} | {r['agent']} | {r['threshold']:g} | {_cell(r, 'reward')} | {seeds['reward']} | "
             f"{_cell(r, 'cost')} | {seeds['cost']} | {_cell(r, 'normalized_reward')} | "
