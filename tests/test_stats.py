@@ -18,7 +18,7 @@ def test_the_seeds_interval_sees_what_the_episodes_interval_cannot():
     seeds_low, seeds_high = seed_interval(cube)
     assert episode_low < cube.mean() < episode_high and episode_high - episode_low < 1.0
     assert seeds_low < 12.0 and seeds_high > 28.0
-    assert seed_interval(cube[:, :1]) != seed_interval(cube[:, :1])  # NaN: one seed has no spread to resample
+    assert np.isnan(seed_interval(cube[:, :1])).all()  # one seed: no spread to resample
     assert np.isnan(episode_interval(cube[:, :, :1])[0])  # nor one episode per task
 
 
