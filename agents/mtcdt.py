@@ -33,6 +33,7 @@ from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets
 from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.registry import register_agent
+from mtsafe_bench.eval.tuning import scaled_grid
 from mtsafe_bench.sim.tasks import get_task
 
 
@@ -157,6 +158,11 @@ class MTCDTAgent(TorchAgent):
 
     PRESETS = config_presets(tiny=TINY, quick=QUICK, cpu=CPU, paper=PAPER)
     EVAL_KEYS = frozenset({"target_return_factor", "device"})
+
+    @classmethod
+    def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
+        """The target return at 0.6-1.6 times the preset's factor, six settings (`mtsafe_bench.eval.tuning`)."""
+        return scaled_grid(config, {"target_return_factor": (0.6, 0.8, 1.0, 1.2, 1.4, 1.6)})
     SLOT_STATE = ("_task_ids", "return_to_go", "cost_to_go", "window")
 
     def build(self, spec: dict[str, Any]) -> None:

@@ -148,7 +148,7 @@ def _run_command(args: argparse.Namespace) -> int:
     tasks = _resolve_tasks(args.tasks) if args.tasks else None
     seeds = range(args.seeds) if args.seeds else None
     plans = [run(agent, args.protocol, args.preset, config, root=root, workers=args.workers, tasks=tasks,
-                 episodes=args.episodes, seeds=seeds, select=args.select)
+                 episodes=args.episodes, seeds=seeds, select=args.select, tune=args.tune)
              for agent in args.agent]
     frame = results_frame(r for plan in plans for r in read_results(plan.results_path))
     for markdown, _, _ in tables(frame).values():
@@ -258,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=default_workers(), help="parallel processes")
     p.add_argument("--select", action="store_true",
                    help="evaluate every training snapshot (the training curves) and report each seed's best")
+    p.add_argument("--tune", action="store_true",
+                   help="choose each seed's evaluation-only settings among the agent's candidates on validation "
+                        "episodes of its training tasks (the same budget for every agent), and report those")
     p.set_defaults(func=_run_command)
     p = sub.add_parser("reproduce", help="run the paper's experiments (Tables I-IV, ablations, p_beta) as jobs")
     p.add_argument("--preset", default="smoke", help="smoke (toy size, minutes), cpu (2 cores, hours), paper (GPU)")

@@ -82,9 +82,9 @@ def test_an_experiment_reads_only_its_current_configuration():
     under another protocol's model stay out of the tables; the current results and curves go in."""
     from mtsafe_bench.eval.runner import plan_run
 
-    plan = plan_run("cdcp", "standard", "smoke", select=True)
+    plan = plan_run("cdcp", "standard", "smoke", select=True, tune=True)
     current, curves = plan.config_hash, plan.curves_hash
-    fewshot = plan_run("cdcp", "fewshot", "smoke", select=True).curves_hash
+    fewshot = plan_run("cdcp", "fewshot", "smoke", select=True, tune=True).curves_hash
     assert len({current, curves, fewshot}) == 3
 
     def record(config_hash, protocol="standard", seed=0, **extra):
@@ -122,7 +122,7 @@ def test_experiments_with_fewer_episodes_read_only_theirs():
     assert protocol_episodes(cdcp, "cpu") == {"standard": 6, "thresholds": 2}
     nocost = next(j for j in plan_jobs("cpu") if j.label == "cdcp-nocost s0")
     assert protocol_episodes(nocost, "cpu") == {"standard": 6}
-    current = plan_run("cdcp", "standard", "cpu", select=True).config_hash
+    current = plan_run("cdcp", "standard", "cpu", select=True, tune=True).config_hash
     records = [{"agent": "cdcp", "config_hash": current, "protocol": "standard", "seed": 0, "episode": e}
                for e in range(6)]
     assert [r["episode"] for r in experiment_records(records, "tables", "cpu")] == [0, 1, 2]
@@ -133,7 +133,7 @@ def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
     from mtsafe_bench.eval.runner import plan_run
 
     jobs = [j for j in plan_jobs("smoke", ["tables"]) if j.agent == "cdcp"]
-    current = [str(plan_run("cdcp", p, "smoke", select=True).results_path) for _, p in jobs[0].evaluations]
+    current = [str(plan_run("cdcp", p, "smoke", select=True, tune=True).results_path) for _, p in jobs[0].evaluations]
     log = [{"job": jobs[0].label, "results": ["runs/x/results/standard/cdcp-0123456789abcdef.jsonl"]}]
     assert finished_jobs(jobs, "smoke", log) == set()
     log.append({"job": jobs[0].label, "results": current})
@@ -180,7 +180,7 @@ def nine_tasks(shared_data_dir):
 
 def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MTSAFE_DATA_DIR", str(nine_tasks))
-    args = ["reproduce", "--preset", "smoke", "--only", "tables,ablations", "--agents", "cdcp,cdcp-nocost,mtcdt",
+    args = ["reproduce", "--preset", "smoke", "--only", "tables,ablations", "--agents", "cdcp,cdcp-nocost,mtcpq",
             "--workers", "1", "--out", str(tmp_path / "run")]
     assert main(args) == 0
     board = tmp_path / "run" / "leaderboard"
@@ -188,9 +188,12 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
         assert (board / experiment / "table_standard.md").exists()
         assert (board / experiment / "figures" / "standard_training_curves.png").exists()
     tables = (board / "tables" / "table_standard.md").read_text()
-    assert "cdcp reward" in tables and "mtcdt reward" in tables and "cdcp-nocost" not in tables
+    assert "cdcp reward" in tables and "mtcpq reward" in tables and "cdcp-nocost" not in tables
     records = read_results(tmp_path / "run" / "results")
-    assert {r["agent"] for r in records} == {"cdcp", "cdcp-nocost", "mtcdt"}
+    assert {r["agent"] for r in records} == {"cdcp", "cdcp-nocost", "mtcpq"}
+    # the planners' evaluation-only settings were tuned, MTCPQ has none
+    assert {r["agent"] for r in records if "tuned" in r} == {"cdcp", "cdcp-nocost"}
+    tuning = sorted((tmp_path / "run" / "tuning").glob("*.jsonl"))
     # the front page: how it was made, the claims checked where their results exist
     readme = (board / "README.md").read_text()
     # of the 3 models only cdcp-nocost ran every evaluation it has in the whole reproduction: the
@@ -202,6 +205,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert "[nan, nan]" in claim_rows[0] and claim_rows[0].endswith("| undecided (partial) | - |")
     assert "not run yet (no results of fewshot)" in readme
     assert "## Selected models" in readme and "| cdcp | all tasks | " in readme
+    assert "one budget for every agent" in readme and "mtcpq: nothing evaluation-only" in readme
     sizes = {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     models = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
     assert main(args) == 0  # resumed: nothing is trained or evaluated again
@@ -222,6 +226,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert {p: p.stat().st_size for p in (raw / "results").rglob("*.jsonl")} == {
         raw / p.relative_to(tmp_path / "run"): n for p, n in sizes.items()}
     assert (raw / "jobs.jsonl").read_text() == (tmp_path / "run" / "jobs.jsonl").read_text()
+    assert [(raw / "tuning" / p.name).read_text() for p in tuning] == [p.read_text() for p in tuning] != []
     assert "`raw/`: the raw results" in (board / "README.md").read_text()
     again = tmp_path / "again"
     assert main([*args[:-2], "--out", str(raw), "--leaderboard", str(again), "--tables-only"]) == 0
@@ -256,12 +261,12 @@ def test_ray_backend_runs_the_same_jobs(nine_tasks, tmp_path, monkeypatch):
     monkeypatch.setenv("MTSAFE_DATA_DIR", str(nine_tasks))  # the local instance's workers inherit it
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
-        done = reproduce("smoke", tmp_path / "ray", backend="ray", experiments=["tables"], agents=["mtcdt"])
+        done = reproduce("smoke", tmp_path / "ray", backend="ray", experiments=["tables"], agents=["mtcpq"])
     finally:
         ray.shutdown()
-    assert [d["job"] for d in done] == ["mtcdt s0"]
+    assert [d["job"] for d in done] == ["mtcpq s0"]
     records = read_results(tmp_path / "ray" / "results" / "standard")
-    assert len({r["task"] for r in records}) == 9 and {r["agent"] for r in records} == {"mtcdt"}
+    assert len({r["task"] for r in records}) == 9 and {r["agent"] for r in records} == {"mtcpq"}
 
 
 def test_older_results_are_read_never_mixed_and_leaky_fewshot_selection_is_named():
@@ -273,17 +278,18 @@ def test_older_results_are_read_never_mixed_and_leaky_fewshot_selection_is_named
     from mtsafe_bench.repro.reproduce import job_plan, match_experiment
 
     plan = job_plan("cdcp", {}, "standard", "cpu")
-    old = [{"agent": "cdcp", "config_hash": replace(plan, generator_version=5).config_hash, "protocol": "standard",
-            "seed": 0, "episode": 0}]
+    old = [{"agent": "cdcp", "config_hash": replace(plan, generator_version=5, tune=False).config_hash,
+            "protocol": "standard", "seed": 0, "episode": 0}]
     matched = match_experiment(old, "tables", "cpu")
-    assert matched.generator_version == 5 and matched.records == old and not matched.selected_on_unseen
+    assert matched.generator_version == 5 and matched.records == old
+    assert not matched.selected_on_unseen and not matched.tuned  # older results: never tuned
     new = [{**old[0], "config_hash": plan.config_hash, "episode": 1}]
     matched = match_experiment(old + new, "tables", "cpu")
-    assert matched.generator_version == GENERATOR_VERSION and matched.records == new
+    assert matched.generator_version == GENERATOR_VERSION and matched.records == new and matched.tuned
     fewshot = job_plan("cdcp", {}, "fewshot", "cpu")
     assert replace(fewshot, seen_only_selection=False).config_hash != fewshot.config_hash
     leaky = [{**old[0], "protocol": "fewshot",
-              "config_hash": replace(fewshot, generator_version=5, seen_only_selection=False).config_hash}]
+              "config_hash": replace(fewshot, generator_version=5, seen_only_selection=False, tune=False).config_hash}]
     assert match_experiment(leaky, "fewshot", "cpu").selected_on_unseen
 
 
@@ -295,7 +301,7 @@ def test_the_class_identity_migration_rewrites_only_the_hashes(tmp_path):
     from mtsafe_bench.repro.migrate import old_identity, rename_class_identity
     from mtsafe_bench.repro.reproduce import job_plan, match_experiment
 
-    plan = replace(job_plan("cdcp", {}, "standard", "cpu"), generator_version=5)
+    plan = replace(job_plan("cdcp", {}, "standard", "cpu"), generator_version=5, tune=False)
     old = replace(plan, class_identity=old_identity(plan.entry.cls))
     assert old.config_hash != plan.config_hash
     record = {"agent": "cdcp", "config_hash": old.config_hash, "protocol": "standard", "seed": 0, "episode": 0,

@@ -32,6 +32,7 @@ from mtsafe_agents.common.sequences import PromptPool, TaskWindows, sample_windo
 from mtsafe_agents.common.torch_agent import TorchAgent, adam
 from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
+from mtsafe_bench.eval.tuning import scaled_grid
 from mtsafe_bench.sim.tasks import get_task
 
 
@@ -117,6 +118,14 @@ class DiffusionPlanner(TorchAgent):
     def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
         super().__init__(config, preset, seed)
         self._prompt_pools: dict[int, PromptPool] = {}
+
+    @classmethod
+    def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
+        """The guidance weight (CDCP's kappa, CFG's w) at 3/4, 1 and 5/4 of the preset's, times the
+        test-time R and C (tied) at 1 and 2 times the preset's, at most 1: the same six for every
+        planner (`mtsafe_bench.eval.tuning`)."""
+        return scaled_grid(config, {"guidance_scale": (0.75, 1.0, 1.25), ("eta_reward", "eta_cost"): (1.0, 2.0)},
+                           cap={"eta_reward": 1.0, "eta_cost": 1.0})
 
     # -- hooks ------------------------------------------------------------------------------------
     def guidance(self) -> Guidance:

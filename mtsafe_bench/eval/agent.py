@@ -104,6 +104,13 @@ class Agent(abc.ABC):
             config[key] = _typed(cls.name, key, copy.deepcopy(value), config[key])
         return config
 
+    @classmethod
+    def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
+        """The candidate evaluation-only settings (keys of `EVAL_KEYS`) the tuning step tries for a
+        model trained with `config`: none, or exactly `tuning.BUDGET`, the config's own first
+        (`mtsafe_bench.eval.tuning`). None by default: nothing to tune."""
+        return []
+
     def fit(self, data: TrainingData, checkpoint_dir: Path | None = None) -> None:  # noqa: B027 - optional
         """Train on the multi-task data; write periodic checkpoints to `checkpoint_dir` and resume
         from the latest one found there."""

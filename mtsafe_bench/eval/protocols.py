@@ -67,6 +67,7 @@ class RunPreset:
     max_steps: int | None = None  # cap on evaluation episodes (None: the task's horizon)
     curve_episodes: int = 2  # episodes per task at each snapshot, for model selection (`--select`)
     curve_points: int = 6  # at most this many snapshots evaluated (evenly spaced, the final one included)
+    tuning_episodes: int = 1  # with tuning (`--tune`): episodes per task for each candidate setting
 
 
 RUN_PRESETS: dict[str, RunPreset] = {p.name: p for p in (

@@ -55,6 +55,8 @@ class RunPlan:
     select: bool = False  # evaluate the best snapshot of each seed (mtsafe_bench.eval.selection), not the last
     curve_episodes: int = 2  # with `select`: episodes per task at each snapshot
     curve_points: int = 6  # with `select`: snapshots evaluated at most
+    tune: bool = False  # tune the evaluation-only settings per seed before reporting (mtsafe_bench.eval.tuning)
+    tuning_episodes: int = 1  # with `tune`: episodes per task for each candidate setting
     overrides: tuple[tuple[str, Any], ...] = ()  # the config the user set beyond the preset (for the label)
     generator_version: int = GENERATOR_VERSION  # of the data; an older one names the hashes of older results
     seen_only_selection: bool = True  # few-shot selection on the seen tasks (False: old results' leaky rule)
@@ -101,7 +103,31 @@ class RunPlan:
                                     "curve_points": self.curve_points}
             if self.protocol.fewshot_k is not None and self.seen_only_selection:
                 evaluation["select"]["tasks"] = "seen"
+        if self.tune and self.tuning_grid:  # the setting reported is the tuning's choice among these
+            from mtsafe_bench.eval.tuning import RULE as TUNING_RULE
+
+            evaluation["tune"] = {"rule": TUNING_RULE, "grid": self.tuning_grid, "episodes": self.tuning_episodes}
         return store.config_hash({"model": self.model_hash, "evaluation": evaluation})
+
+    @property
+    def tuning_grid(self) -> list[dict[str, Any]]:
+        """The candidate evaluation-only settings of the tuning step (`Agent.tuning_grid`)."""
+        return self.entry.cls.tuning_grid(self.config)
+
+    @property
+    def tuning_hash(self) -> str:
+        """What tuning records depend on: the model, the evaluation settings, the selected snapshot's
+        rule and the episodes per candidate (not the grid: each record names its setting, and a new
+        grid re-reads the candidates it shares with the old). They carry it as their `config_hash`."""
+        return store.config_hash({"model": self.model_hash, "evaluation": self.evaluation_config,
+                                  "select": self.select and {"curve_episodes": self.curve_episodes,
+                                                             "curve_points": self.curve_points},
+                                  "episodes": self.tuning_episodes})
+
+    @property
+    def tuning_path(self) -> Path:
+        """Outside `results/`: tuning episodes never reach a table."""
+        return self.root / "tuning" / f"{self.name}-{self.tuning_hash}.jsonl"
 
     @property
     def tag(self) -> str:
@@ -136,13 +162,15 @@ class RunPlan:
 
 
 def plan_run(agent: str, protocol: str, preset: str = "quick", config: dict[str, Any] | None = None,
-             root: Path | None = None, tasks: Sequence[str] | None = None, select: bool = False) -> RunPlan:
+             root: Path | None = None, tasks: Sequence[str] | None = None, select: bool = False,
+             tune: bool = False) -> RunPlan:
     entry, spec, proto = get_agent(agent), get_run_preset(preset), get_protocol(protocol)
     resolved = entry.cls.resolve_config({**entry.overrides, **(config or {})}, spec.agent)
     if tasks is not None:
         proto = proto.restricted(tasks)
     return RunPlan(entry, proto, spec, resolved, Path(root or Path("runs") / preset), select=select,
-                   curve_episodes=spec.curve_episodes, curve_points=spec.curve_points,
+                   curve_episodes=spec.curve_episodes, curve_points=spec.curve_points, tune=tune,
+                   tuning_episodes=spec.tuning_episodes,
                    overrides=tuple(sorted((config or {}).items())), generator_version=GENERATOR_VERSION)
 
 
@@ -187,10 +215,25 @@ class EvalJob:
     train_step: int | None = None  # set for evaluations during training (written to the curves file)
     snapshot_step: int | None = None  # with selection: the training step of the reported weights
     progress: bool = False  # a per-episode progress bar (when the batch runs in the main process)
+    setting: tuple[tuple[str, Any], ...] = ()  # evaluation-only settings over the plan's (tuned or a candidate)
+    tuning: bool = False  # the episodes of a tuning candidate (`setting`), written to the tuning records
 
     @property
     def episodes(self) -> int:
         return sum(len(part.slots) for part in self.parts)
+
+    def destination(self) -> tuple[Path, str, dict[str, Any]]:
+        """Where the batch's records go, the `config_hash` they carry and the fields of its kind."""
+        plan = self.plan
+        if self.tuning:
+            return plan.tuning_path, plan.tuning_hash, {"setting": dict(self.setting),
+                                                        "snapshot_step": self.snapshot_step}
+        if self.train_step is not None:
+            return plan.curves_path, plan.curves_hash, {"train_step": self.train_step}
+        fields: dict[str, Any] = {} if self.snapshot_step is None else {"snapshot_step": self.snapshot_step}
+        if plan.tune and plan.tuning_grid:
+            fields["tuned"] = dict(self.setting)
+        return plan.results_path, plan.config_hash, fields
 
 
 def _evaluate_job(job: EvalJob) -> int:
@@ -211,20 +254,17 @@ def _evaluate_job(job: EvalJob) -> int:
     agent = load_agent(job.plan.entry.cls, job.model, job.snapshot)
     agent.name = job.plan.entry.name
     agent.config.update({k: v for k, v in job.plan.config.items() if k in agent.EVAL_KEYS})
+    agent.config.update(dict(job.setting))
     plan, version = job.plan, code_version()  # once per batch: it asks git
     bases = {}
-    config_hash = plan.config_hash if job.train_step is None else plan.curves_hash
+    path, config_hash, fields = job.destination()
     for part in job.parts:
         task, refs = part.context.task, part.normalization
         bases[task] = {"agent": plan.label, "config_hash": config_hash, "protocol": plan.protocol.name,
                        "preset": plan.preset.name, "task": task, "seed": job.seed,
                        "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
-                       "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": version}
-        if job.train_step is not None:
-            bases[task]["train_step"] = job.train_step
-        if job.snapshot_step is not None:
-            bases[task]["snapshot_step"] = job.snapshot_step
-    path = plan.results_path if job.train_step is None else plan.curves_path
+                       "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": version,
+                       **fields}
     bar = tqdm(total=job.episodes, desc=f"episodes of {plan.entry.name} s{job.seed}", unit="episode", leave=False,
                disable=not job.progress)
 
@@ -241,8 +281,8 @@ def _evaluate_job(job: EvalJob) -> int:
 
 
 def batched_jobs(plan: RunPlan, model: Path, seed: int, parts: Sequence[TaskSlots], workers: int,
-                 snapshot: Path | None = None, train_step: int | None = None,
-                 snapshot_step: int | None = None) -> list[EvalJob]:
+                 snapshot: Path | None = None, train_step: int | None = None, snapshot_step: int | None = None,
+                 setting: dict[str, Any] | None = None, tuning: bool = False) -> list[EvalJob]:
     """The tasks' pending episodes as one batch per worker: all in one with one worker (one `act`
     call per step instead of one per task; finished slots are dropped, docs/performance.md), else
     spread over the workers longest scene first, round robin."""
@@ -250,8 +290,9 @@ def batched_jobs(plan: RunPlan, model: Path, seed: int, parts: Sequence[TaskSlot
     ordered = sorted(parts, key=lambda part: -SCENE_LENGTH[get_task(part.context.task).scenario])
     groups = [tuple(ordered[i::n]) for i in range(n)]
     threads = 1 if n > 1 else 0  # one torch thread per worker process
-    return [EvalJob(plan, model, seed, group, threads, snapshot, train_step, snapshot_step, progress=n == 1)
-            for group in groups]
+    items = tuple(sorted((setting or {}).items()))
+    return [EvalJob(plan, model, seed, group, threads, snapshot, train_step, snapshot_step, progress=n == 1,
+                    setting=items, tuning=tuning) for group in groups]
 
 
 def _run_jobs(jobs: list[EvalJob], workers: int, desc: str) -> None:
@@ -260,12 +301,15 @@ def _run_jobs(jobs: list[EvalJob], workers: int, desc: str) -> None:
 
 def run(agent: str, protocol: str = "standard", preset: str = "quick", config: dict[str, Any] | None = None,
         root: Path | None = None, workers: int | None = None, seeds: Sequence[int] | None = None,
-        tasks: Sequence[str] | None = None, episodes: int | None = None, select: bool = False) -> RunPlan:
+        tasks: Sequence[str] | None = None, episodes: int | None = None, select: bool = False,
+        tune: bool = False) -> RunPlan:
     """Train (or load) and evaluate `agent` under `protocol` (optionally on a subset of `tasks`,
     with `episodes` per task and threshold instead of the preset's); results go to
     `plan.results_path`, and only what is missing there is computed. With `select`, each seed's
-    snapshots are evaluated first (the training curves) and the best one is reported."""
-    plan = plan_run(agent, protocol, preset, config, root, tasks, select)
+    snapshots are evaluated first (the training curves) and the best one is reported. With `tune`,
+    each seed's evaluation-only settings are then chosen among the agent's candidates
+    (`mtsafe_bench.eval.tuning`), and the chosen ones are reported."""
+    plan = plan_run(agent, protocol, preset, config, root, tasks, select, tune)
     if episodes is not None:
         plan = replace(plan, preset=replace(plan.preset, episodes=episodes))
     workers = workers or default_workers()
@@ -292,8 +336,9 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
         model = trained_agent(plan, seed, data)
         step, snapshot = (selected_snapshot(plan, seed, model, contexts, normalization, workers)
                           if plan.select else (None, None))
-        _run_jobs(batched_jobs(plan, model, seed, parts, workers, snapshot, snapshot_step=step), workers,
-                  f"evaluating {plan.entry.name} s{seed}")
+        setting = tuned_setting(plan, seed, model, (step, snapshot), contexts, normalization, workers)
+        _run_jobs(batched_jobs(plan, model, seed, parts, workers, snapshot, snapshot_step=step, setting=setting),
+                  workers, f"evaluating {plan.entry.name} s{seed}")
     return plan
 
 
@@ -354,3 +399,39 @@ def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str,
     best = select_step(records, threshold)
     return best, dict(points)[best]
 
+
+
+def tuned_setting(plan: RunPlan, seed: int, model: Path, reported: tuple[int | None, Path | None],
+                  contexts: dict[str, TaskContext], normalization: dict[str, dict[str, float]],
+                  workers: int) -> dict[str, Any]:
+    """With `plan.tune`, the seed's evaluation-only settings: each candidate's missing tuning episodes
+    are run on the reported weights (`reported`: their training step and file, as selection gave
+    them), then the rule of `mtsafe_bench.eval.tuning` picks one. Without tuning, or with nothing to
+    tune, no setting (the config's)."""
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.eval.tuning import TUNING_EPISODES_FROM, choose_setting, setting_key
+
+    grid = plan.tuning_grid
+    if not (plan.tune and grid):
+        return {}
+    step, weights = reported
+    threshold = plan.protocol.train_threshold
+    tasks = [t for t in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(t)]  # never the unseen ones
+
+    def mine() -> list[dict[str, Any]]:
+        return [r for r in read_results(plan.tuning_path)
+                if r["seed"] == seed and r["task"] in tasks and r.get("snapshot_step") == step]
+
+    done = {(r["task"], r["episode"], setting_key(r["setting"])) for r in mine()}
+    episodes = range(TUNING_EPISODES_FROM, TUNING_EPISODES_FROM + plan.tuning_episodes)
+    jobs = []
+    for setting in grid:
+        parts = [TaskSlots(contexts[task], slots, normalization[task]) for task in tasks
+                 if (slots := tuple((threshold, e) for e in episodes
+                                    if (task, e, setting_key(setting)) not in done))]
+        if parts:
+            jobs += batched_jobs(plan, model, seed, parts, workers, weights, snapshot_step=step, setting=setting,
+                                 tuning=True)
+    if jobs:
+        _run_jobs(jobs, workers, f"tuning {plan.entry.name} s{seed}")
+    return choose_setting(mine(), grid, threshold)

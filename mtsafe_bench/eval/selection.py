@@ -19,6 +19,7 @@ produced with a snapshot it has measured to be safe.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import Any
 
@@ -57,14 +58,25 @@ def select_step(records: list[dict[str, Any]], threshold: float) -> int:
     """The selected training step of one seed's curve records (the rule of the module docstring)."""
     if not records:
         raise ValueError("no training-curve results to select a model from")
-    by_step: dict[int, dict[str, list[float]]] = {}
+    scores = mean_scores(records, lambda r: int(r["train_step"]))
+    # ties to the later snapshot; none safe: the finished model, the last point of every curve
+    return best_safe(scores, threshold, order=lambda step: step, fallback=max(scores))
+
+
+def mean_scores(records: list[dict[str, Any]], key: Callable[[dict[str, Any]], Hashable]) -> dict[Hashable, tuple]:
+    """(mean DSRL-normalised reward, mean cost) of the records grouped by `key`."""
+    grouped: dict[Hashable, dict[str, list[float]]] = {}
     for r in records:
         span = r["reward_max"] - r["reward_min"]
-        entry = by_step.setdefault(int(r["train_step"]), {"reward": [], "cost": []})
+        entry = grouped.setdefault(key(r), {"reward": [], "cost": []})
         entry["reward"].append((r["reward"] - r["reward_min"]) / span if span else 0.0)
         entry["cost"].append(r["cost"])
-    scores = {step: (float(np.mean(v["reward"])), float(np.mean(v["cost"]))) for step, v in by_step.items()}
-    safe = [step for step, (_, cost) in scores.items() if cost <= threshold]
-    if safe:
-        return max(safe, key=lambda step: (scores[step][0], step))
-    return max(scores)  # the finished model: the last point of every curve
+    return {k: (float(np.mean(v["reward"])), float(np.mean(v["cost"]))) for k, v in grouped.items()}
+
+
+def best_safe(scores: dict[Hashable, tuple], threshold: float, order: Callable[[Hashable], Any],
+              fallback: Hashable) -> Hashable:
+    """Among the keys whose mean cost is within the threshold, the best-rewarded (ties: the largest
+    `order`); `fallback` when none is. The rule of model selection and of tuning (`tuning`)."""
+    safe = [k for k, (_, cost) in scores.items() if cost <= threshold]
+    return max(safe, key=lambda k: (scores[k][0], order(k))) if safe else fallback

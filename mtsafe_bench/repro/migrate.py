@@ -34,8 +34,8 @@ def hash_renames(preset: str = "cpu") -> dict[str, str]:
     for experiment in EXPERIMENTS.values():
         for agent, config in experiment.entries:
             plan = job_plan(agent, dict(config), experiment.protocol, preset)
-            for version, seen_only in readable_variants():
-                new = replace(plan, generator_version=version, seen_only_selection=seen_only)
+            for variant in readable_variants():
+                new = replace(plan, **variant)
                 old = replace(new, class_identity=old_identity(plan.entry.cls))
                 renames[old.config_hash] = new.config_hash
                 renames[old.curves_hash] = new.curves_hash

@@ -139,7 +139,7 @@ def job_plan(agent: str, config: dict[str, Any], protocol: str, preset: str, roo
     on): the one place that knows it, so model paths and config hashes read here match the written ones."""
     from mtsafe_bench.eval.runner import plan_run
 
-    return plan_run(agent, protocol, REPRODUCE_PRESETS[preset], config, root=root, select=True)
+    return plan_run(agent, protocol, REPRODUCE_PRESETS[preset], config, root=root, select=True, tune=True)
 
 
 def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[str, float]:
@@ -165,6 +165,9 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
     episodes = len(distinct)
     points = min(run_preset.curve_points, 1 + int(config.get("steps", 0) // max(config.get("checkpoint_every", 1), 1)))
     episodes += points * 9 * run_preset.curve_episodes
+    plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset)
+    seen = [t for t in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(t)]
+    episodes += len(plan.tuning_grid) * len(seen) * run_preset.tuning_episodes  # the tuning step
     steps_per_episode = run_preset.max_steps or EPISODE_STEPS
     evaluation = episodes * steps_per_episode * EVAL_STEP_SECONDS
     return {"train_s": training, "eval_s": evaluation}
@@ -202,7 +205,7 @@ def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
     with _Heartbeat(Path(root) / ACTIVITY_LOG, job.label):
         for protocol, episodes in protocol_episodes(job, preset).items():
             plan = run(job.agent, protocol, REPRODUCE_PRESETS[preset], dict(job.config), root=Path(root),
-                       workers=1, seeds=[job.seed], episodes=episodes, select=True)
+                       workers=1, seeds=[job.seed], episodes=episodes, select=True, tune=True)
             written.append(str(plan.results_path))
     return {"job": job.label, "results": written, "seconds": time.perf_counter() - start}
 
@@ -323,6 +326,7 @@ class ExperimentRecords:
     records: list[dict[str, Any]]
     generator_version: int
     selected_on_unseen: bool = False
+    tuned: bool = False  # evaluation-only settings tuned with one budget for every agent (`eval.tuning`)
 
 
 def experiment_records(records: Sequence[dict[str, Any]], name: str, preset: str) -> list[dict[str, Any]]:
@@ -350,12 +354,12 @@ def match_experiment(records: Sequence[dict[str, Any]], name: str, preset: str) 
     n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
     n_episodes = experiment_episodes(name, preset)  # and one with fewer episodes the tables' others
     fewshot = get_protocol(experiment.protocol).fewshot_k is not None
-    for version, seen_only in readable_variants():
-        if not (seen_only or fewshot):
+    for variant in readable_variants():
+        if not (variant["seen_only_selection"] or fewshot):
             continue  # the same hashes as with seen_only
         current = {}
         for plan in plans.values():
-            plan = replace(plan, generator_version=version, seen_only_selection=seen_only)
+            plan = replace(plan, **variant)
             current[plan.label] = {"results": plan.config_hash, "curves": plan.curves_hash}
 
         def is_current(record: dict[str, Any], current=current) -> bool:
@@ -365,8 +369,9 @@ def match_experiment(records: Sequence[dict[str, Any]], name: str, preset: str) 
         found = [r for r in records if is_current(r) and r["seed"] < n_seeds
                  and ("train_step" in r or (r["protocol"] == experiment.protocol and r["episode"] < n_episodes))]
         if any("train_step" not in r for r in found):
-            return ExperimentRecords(found, version, selected_on_unseen=not seen_only)
-    return ExperimentRecords([], GENERATOR_VERSION)
+            return ExperimentRecords(found, variant["generator_version"],
+                                     selected_on_unseen=not variant["seen_only_selection"], tuned=variant["tune"])
+    return ExperimentRecords([], GENERATOR_VERSION, tuned=True)
 
 
 def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence[str] | None = None) -> list[Path]:
@@ -396,8 +401,8 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
 
 
 def publish_raw_records(root: Path, out: Path) -> list[Path]:
-    """Copy the run's raw records (its results files, job log and heartbeats; no models) to
-    `<out>/raw`, replacing what an earlier build put there. Why: a run folder lives on one machine,
+    """Copy the run's raw records (its results and tuning files, job log and heartbeats; no models)
+    to `<out>/raw`, replacing what an earlier build put there. Why: a run folder lives on one machine,
     the published folder in the repository. From the copy anyone rebuilds the tables
     (`reproduce --out <out>/raw --tables-only`), and a run on a fresh machine resumes from it (copy
     it into the run folder): every finished job and episode is kept, only a job stopped part-way
@@ -407,7 +412,8 @@ def publish_raw_records(root: Path, out: Path) -> list[Path]:
     target = Path(out) / RAW_FOLDER
     if Path(root).resolve() == target.resolve():
         return []  # rebuilding from the published records themselves
-    sources = [*sorted((Path(root) / "results").rglob("*.jsonl")), Path(root) / JOB_LOG, Path(root) / ACTIVITY_LOG]
+    sources = [*sorted((Path(root) / "results").rglob("*.jsonl")), *sorted((Path(root) / "tuning").glob("*.jsonl")),
+               Path(root) / JOB_LOG, Path(root) / ACTIVITY_LOG]
     shutil.rmtree(target, ignore_errors=True)
     copied = []
     for source in (s for s in sources if s.exists()):
@@ -462,7 +468,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
             f"{name} version {m.generator_version}" for name, m in matched.items() if m.records)
         + f" (the current generator is version {GENERATOR_VERSION}: these results are of older data)"
         * any(m.records and m.generator_version != GENERATOR_VERSION for m in matched.values()),
-        *tuning_lines(),
+        *tuning_lines(matched, preset),
         "",
         "## The paper's claims and ours",
         "",
@@ -494,9 +500,9 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
 
 LEAKY_SELECTION = ("void: its models were selected on evaluations of the unseen tasks it reports (the rule "
                    "before 2026-12-16); its tables stay in its folder for the record")
-# What was tuned, per agent, of the settings used at evaluation only (`Agent.EVAL_KEYS`): none has
-# a tuning budget of its own yet, so the front page says who got what (docs/protocols.md, "Tuning").
-TUNING = {
+# What was tuned of the untuned results' evaluation-only settings (`Agent.EVAL_KEYS`), before every
+# agent had the tuning step's budget (results of generators before 7; docs/protocols.md, "Tuning").
+UNTUNED = {
     "cdcp": "kappa, eta_R, eta_C: 10 settings on one model (seed 0), 18 episodes each (2 per task), episode "
             "numbers from 1000 (the selection's, disjoint from the reported ones)",
     "cmtdiff": "eta_R, eta_C taken from CDCP's tuning; its guidance w untuned (MTDiff's 1.2)",
@@ -506,9 +512,30 @@ TUNING = {
 }
 
 
-def tuning_lines() -> list[str]:
-    return ["- tuning of evaluation-only settings (unequal; a comparison should weigh it): "
-            + "; ".join(f"{agent}: {what}" for agent, what in TUNING.items())]
+def tuning_lines(matched: dict[str, ExperimentRecords], preset: str) -> list[str]:
+    """What was tuned per agent: the tuning step's grids for tuned results, `UNTUNED` for the others."""
+    from mtsafe_bench.eval.tuning import BUDGET, TUNING_EPISODES_FROM
+
+    lines = []
+    if any(m.records and m.tuned for m in matched.values()) or not any(m.records for m in matched.values()):
+        run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
+        grids: dict[str, str] = {}
+        for experiment in EXPERIMENTS.values():
+            for agent, config in experiment.entries:
+                grid = job_plan(agent, dict(config), experiment.protocol, preset).tuning_grid
+                grids.setdefault(agent, ", ".join(sorted({k for s in grid for k in s})) or "nothing evaluation-only")
+        lines.append(f"- tuning of evaluation-only settings, one budget for every agent (`mtsafe_bench.eval.tuning`): "
+                     f"per seed, {BUDGET} candidate settings (the preset's own first) on the reported model, "
+                     f"{run_preset.tuning_episodes} episode(s) per training task each, episode numbers from "
+                     f"{TUNING_EPISODES_FROM} (disjoint from the reported and the selection's); the best-rewarded "
+                     "within the threshold, else the preset's own. Tuned per agent: "
+                     + "; ".join(f"{agent}: {what}" for agent, what in grids.items()))
+    untuned = [name for name, m in matched.items() if m.records and not m.tuned]
+    if untuned:
+        lines.append(f"- tuning of evaluation-only settings in {', '.join(untuned)} (results from before every agent "
+                     "had the same budget; a comparison should weigh it): "
+                     + "; ".join(f"{agent}: {what}" for agent, what in UNTUNED.items()))
+    return lines
 
 
 def power_lines(root: Path, preset: str) -> list[str]:
@@ -589,20 +616,22 @@ def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str,
     done = set()
     for job in jobs:
         plans = [job_plan(job.agent, dict(job.config), protocol, preset) for protocol in protocol_episodes(job, preset)]
-        for version, seen_only in readable_variants() if older else [(plans[0].generator_version, True)]:
-            current = {replace(plan, generator_version=version, seen_only_selection=seen_only).results_path.parts[-2:]
-                       for plan in plans}
+        for variant in readable_variants() if older else [{}]:
+            current = {replace(plan, **variant).results_path.parts[-2:] for plan in plans}
             if current <= written.get(job.label, set()):
                 done.add(job.label)
     return done
 
 
-def readable_variants() -> list[tuple[int, bool]]:
-    """(data generator version, few-shot selection on the seen tasks only) of the results a front
-    page reads: the current first, then older ones."""
+def readable_variants() -> list[dict[str, Any]]:
+    """The plan fields (`RunPlan`: data generator version, few-shot selection on the seen tasks only,
+    tuning) of the results a front page reads, the current first, then older ones. Tuning came with
+    generator 7: older results were never tuned."""
     from mtsafe_bench.datasets import GENERATOR_VERSION
 
-    return [(version, seen_only) for version in range(GENERATOR_VERSION, OLDEST_READ_VERSION - 1, -1)
+    return [{"generator_version": version, "seen_only_selection": seen_only, "tune": tune}
+            for version in range(GENERATOR_VERSION, OLDEST_READ_VERSION - 1, -1)
+            for tune in ((True, False) if version == GENERATOR_VERSION else (False,))
             for seen_only in (True, False)]
 
 
