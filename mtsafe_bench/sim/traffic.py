@@ -6,9 +6,10 @@ What changes against stock highway-env, and why:
   later in the same process.
 - Lane lookup after each simulation step searches the vehicle's current road and its successors
   (then the whole network only if that fails), instead of every lane of the map.
-- `SpatialRoad` runs highway-env's neighbour search (IDM's leader and follower, the main cost) in
-  numpy with the same selection rule, and pre-filters the collision and right-of-way checks to the
-  pairs close enough to matter; all three are quadratic in the number of vehicles.
+- `SpatialRoad` runs highway-env's neighbour search (IDM's leader and follower, the main cost) as
+  one compiled call of the array core (`sim.core.search`) with the same selection rule, and
+  pre-filters the collision and right-of-way checks to the pairs close enough to matter; all three
+  are quadratic in the number of vehicles.
 - Route prediction never indexes a lane the next road does not have (highway-env's
   `position_heading_along_route` raises IndexError when the next road has fewer lanes).
 """
@@ -19,12 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from highway_env import utils
-from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
+from highway_env.road.lane import AbstractLane
 from highway_env.road.regulation import RegulatedRoad
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark
+
+from mtsafe_bench.sim.core.lanes import LaneTable
+from mtsafe_bench.sim.core.search import SearchLanes, neighbours_of
 
 
 @dataclass(frozen=True)
@@ -48,18 +52,6 @@ def _lane_candidates(network: RoadNetwork, lane_index: LaneIndex) -> list[tuple[
         roads = [(_from, _to)] + [(_to, nxt) for nxt in network.graph.get(_to, {})]
         cache[key] = [((a, b, i), lane) for a, b in roads for i, lane in enumerate(network.graph[a][b])]
     return cache[key]
-
-
-def _local_coordinates(lane: AbstractLane, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`lane.local_coordinates` for many points at once (straight and circular lanes)."""
-    if isinstance(lane, CircularLane):
-        delta = points - lane.center
-        phi = np.arctan2(delta[:, 1], delta[:, 0])
-        phi = lane.start_phase + ((phi - lane.start_phase + np.pi) % (2 * np.pi) - np.pi)
-        radius = np.hypot(delta[:, 0], delta[:, 1])
-        return lane.direction * (phi - lane.start_phase) * lane.radius, lane.direction * (lane.radius - radius)
-    delta = points - lane.start
-    return delta @ lane.direction, delta @ lane.direction_lateral
 
 
 class LocalLaneLookup:
@@ -175,64 +167,35 @@ class SpatialRoad(Road):
             self._cache_key = key
         return self._positions
 
-    def _search_lanes(self, lane_index: LaneIndex) -> list[tuple[AbstractLane, float]]:
-        """The lanes highway-env's neighbour search tests, in its order, with their offsets."""
-        cache = self.network.__dict__.setdefault("_mtsafe_search", {})
-        key = (lane_index, self.neighbour_vehicles_connected_lanes)
-        if key not in cache:
-            _from, _to, _id = lane_index
-            graph = self.network.graph
-            lane = graph[_from][_to][_id]
-            lanes = [(lane, 0.0)]
-            if self.neighbour_vehicles_connected_lanes:
-                for road in graph.get(_to, {}).values():
-                    if road:
-                        lanes.append((road[_id] if _id < len(road) else road[0], lane.length))
-                for nexts in graph.values():
-                    road = nexts.get(_from)
-                    if road:
-                        previous = road[_id] if _id < len(road) else road[0]
-                        lanes.append((previous, -previous.length))
-            cache[key] = lanes
-        return cache[key]
+    def _lane_core(self) -> tuple[LaneTable, SearchLanes] | None:
+        """The network's lane table and neighbour-search lanes (`sim.core`), built once per network;
+        None when it has a lane the compiled kernels do not know (then highway-env's loop runs)."""
+        cache = self.network.__dict__
+        if "_mtsafe_core" not in cache:
+            try:
+                table = LaneTable.from_network(self.network)
+                cache["_mtsafe_core"] = (table, SearchLanes.from_network(self.network, table))
+            except TypeError:
+                cache["_mtsafe_core"] = None
+        return cache["_mtsafe_core"]
 
     def neighbour_vehicles(self, vehicle, lane_index: LaneIndex = None):
-        """highway-env's `Road.neighbour_vehicles`, vectorised over the other objects.
-
-        Same rule: the lane and (with connected lanes on) the roads after and before it are searched
-        in order, an object belongs to the first of them whose `on_lane(margin=1)` accepts it, and the
-        nearest one at or ahead of the vehicle's longitudinal position is the front, the nearest one
-        behind it the rear. Lanes other than straight or circular fall back to highway-env's loop.
-        """
+        """highway-env's `Road.neighbour_vehicles`, one compiled call (`sim.core.search.neighbours_of`,
+        the same rule: tests/test_core.py checks it against highway-env's loop in real scenes)."""
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, None
-        lanes = self._search_lanes(lane_index)
-        if not all(type(lane) in (StraightLane, CircularLane) for lane, _ in lanes):
+        core = self._lane_core()
+        if core is None or (self.neighbour_vehicles_connected_lanes is not True):
             return super().neighbour_vehicles(vehicle, lane_index)
+        table, search = core
         entities = self._entities()
         positions = self.positions()
-        s_ego = lanes[0][0].local_coordinates(vehicle.position)[0]
-        candidates = self._searchable.copy()
-        own = self._index.get(id(vehicle))
-        if own is not None:
-            candidates[own] = False
-        longitudinal = np.full(len(entities), np.nan)
-        for lane, offset in lanes:
-            s_v, lat_v = _local_coordinates(lane, positions)
-            on = candidates & (np.abs(lat_v) <= lane.width / 2 + 1.0)
-            on &= (s_v >= -lane.VEHICLE_LENGTH) & (s_v < lane.length + lane.VEHICLE_LENGTH)
-            longitudinal[on] = s_v[on] + offset
-            candidates &= ~on
-        front = np.flatnonzero(longitudinal >= s_ego)
-        rear = np.flatnonzero(longitudinal < s_ego)
-        v_front = v_rear = None
-        if len(front):  # highway-env keeps the last of equal candidates in front, the first behind
-            nearest = longitudinal[front].min()
-            v_front = entities[front[longitudinal[front] == nearest][-1]]
-        if len(rear):
-            v_rear = entities[rear[np.argmax(longitudinal[rear])]]
-        return v_front, v_rear
+        own = self._index.get(id(vehicle), -1)
+        front, rear = neighbours_of(table.rows, search.start, search.lanes, search.offsets, table.index[lane_index],
+                                    float(vehicle.position[0]), float(vehicle.position[1]), own, positions,
+                                    self._searchable)
+        return entities[front] if front >= 0 else None, entities[rear] if rear >= 0 else None
 
     def close_pairs(self, reach: np.ndarray) -> list[tuple[int, int]]:
         """Index pairs (i < j) of vehicles closer than reach[i] + reach[j]."""

@@ -1,0 +1,118 @@
+"""Lane geometry as one float array: highway-env's `StraightLane` and `CircularLane` of a
+`RoadNetwork`, one row per lane, so compiled kernels project any point on any lane without Python.
+
+The kernels reproduce the lane classes' formulas (`local_coordinates`, `position`, `heading_at`,
+`distance_with_heading`, `on_lane`) operation by operation, so they agree to rounding; every lane
+of every layout is checked against them (tests/test_core.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from highway_env.road.lane import CircularLane, StraightLane
+from highway_env.road.road import LaneIndex, RoadNetwork
+from numba import njit
+
+STRAIGHT, CIRCULAR = 0.0, 1.0
+# columns of the lane table
+KIND, X0, Y0, A, B, SIGN, LENGTH, WIDTH, HEADING, SPEED_LIMIT, PRIORITY, FORBIDDEN = range(12)
+COLUMNS = 12
+VEHICLE_LENGTH = 5.0  # AbstractLane.VEHICLE_LENGTH: the margin of on_lane beyond each end
+
+
+@dataclass(frozen=True)
+class LaneTable:
+    """The lanes of a network: `rows[i]` describes lane `keys[i]` (a highway-env lane index).
+
+    A straight lane keeps its start (X0, Y0), unit direction (A, B) and heading; a circular one its
+    centre (X0, Y0), radius (A), start phase (B) and SIGN (+1 clockwise in highway-env's sense, -1
+    otherwise); both their length, width, speed limit, priority and whether changing into them is
+    forbidden. `successors[i]` lists the rows of the lanes of every road leaving lane i's end.
+    """
+
+    keys: tuple[LaneIndex, ...]
+    rows: np.ndarray  # (n, COLUMNS) float64
+    index: dict[LaneIndex, int]
+
+    @classmethod
+    def from_network(cls, network: RoadNetwork) -> LaneTable:
+        keys, rows = [], []
+        for start, nexts in network.graph.items():
+            for end, lanes in nexts.items():
+                for i, lane in enumerate(lanes):
+                    keys.append((start, end, i))
+                    rows.append(_row(lane))
+        return cls(tuple(keys), np.array(rows, dtype=np.float64).reshape(-1, COLUMNS),
+                   {key: i for i, key in enumerate(keys)})
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+
+def _row(lane) -> list[float]:
+    row = [0.0] * COLUMNS
+    if type(lane) is StraightLane:
+        row[KIND], (row[X0], row[Y0]), (row[A], row[B]) = STRAIGHT, lane.start, lane.direction
+        row[HEADING], row[SIGN] = lane.heading, 1.0
+    elif type(lane) is CircularLane:
+        row[KIND], (row[X0], row[Y0]) = CIRCULAR, lane.center
+        row[A], row[B], row[SIGN] = lane.radius, lane.start_phase, float(lane.direction)
+    else:
+        raise TypeError(f"the array core knows straight and circular lanes, not {type(lane).__name__}")
+    row[LENGTH], row[WIDTH], row[SPEED_LIMIT] = lane.length, lane.width, lane.speed_limit
+    row[PRIORITY], row[FORBIDDEN] = lane.priority, float(lane.forbidden)
+    return row
+
+
+@njit(cache=True)
+def wrap_to_pi(x: float) -> float:
+    """highway-env's `utils.wrap_to_pi` (Python's float modulo: the result takes the divisor's sign)."""
+    return ((x + math.pi) % (2 * math.pi)) - math.pi
+
+
+@njit(cache=True)
+def local_coordinates(rows: np.ndarray, lane: int, x: float, y: float) -> tuple[float, float]:
+    """(longitudinal, lateral) of a point in a lane's frame."""
+    r = rows[lane]
+    dx, dy = x - r[X0], y - r[Y0]
+    if r[KIND] == STRAIGHT:
+        return dx * r[A] + dy * r[B], dx * -r[B] + dy * r[A]
+    phi = math.atan2(dy, dx)
+    phi = r[B] + wrap_to_pi(phi - r[B])
+    radius = math.sqrt(dx * dx + dy * dy)
+    return r[SIGN] * (phi - r[B]) * r[A], r[SIGN] * (r[A] - radius)
+
+
+@njit(cache=True)
+def position(rows: np.ndarray, lane: int, s: float, d: float) -> tuple[float, float]:
+    """World position of (longitudinal, lateral) on a lane."""
+    r = rows[lane]
+    if r[KIND] == STRAIGHT:
+        return r[X0] + s * r[A] + d * -r[B], r[Y0] + s * r[B] + d * r[A]
+    phi = r[SIGN] * s / r[A] + r[B]
+    scale = r[A] - d * r[SIGN]
+    return r[X0] + scale * math.cos(phi), r[Y0] + scale * math.sin(phi)
+
+
+@njit(cache=True)
+def heading_at(rows: np.ndarray, lane: int, s: float) -> float:
+    r = rows[lane]
+    if r[KIND] == STRAIGHT:
+        return r[HEADING]
+    return r[SIGN] * s / r[A] + r[B] + math.pi / 2 * r[SIGN]
+
+
+@njit(cache=True)
+def distance_with_heading(rows: np.ndarray, lane: int, x: float, y: float, heading: float) -> float:
+    """highway-env's lane-lookup distance: lateral offset, distance beyond either end, heading error."""
+    s, d = local_coordinates(rows, lane, x, y)
+    angle = abs(wrap_to_pi(heading - heading_at(rows, lane, s)))
+    return abs(d) + max(s - rows[lane, LENGTH], 0.0) + max(-s, 0.0) + angle
+
+
+@njit(cache=True)
+def on_lane(rows: np.ndarray, lane: int, s: float, d: float, margin: float) -> bool:
+    return abs(d) <= rows[lane, WIDTH] / 2 + margin and -VEHICLE_LENGTH <= s < rows[lane, LENGTH] + VEHICLE_LENGTH

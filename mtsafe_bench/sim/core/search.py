@@ -1,0 +1,92 @@
+"""IDM's neighbour search for every vehicle of a scene in one compiled call.
+
+The rule is highway-env's `Road.neighbour_vehicles` with connected lanes (the project's
+`SpatialRoad` vectorises the same rule per vehicle): the vehicle's lane, then the roads after it
+(their lane of the same index, else lane 0; offset by the lane's length), then the roads before it
+(offset by minus their length) are searched in that order; an object belongs to the first of them
+whose `on_lane(margin=1)` accepts it; the nearest at or ahead of the vehicle is its front (of equal
+ones the last), the nearest behind its rear (of equal ones the first).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from highway_env.road.road import RoadNetwork
+from numba import njit
+
+from mtsafe_bench.sim.core.lanes import LENGTH, LaneTable, local_coordinates, on_lane
+
+ON_LANE_MARGIN = 1.0  # highway-env's neighbour search accepts objects within a metre of the lane
+
+
+@dataclass(frozen=True)
+class SearchLanes:
+    """Per lane row, the rows searched for its neighbours (`lanes[start[i]:start[i + 1]]`) and the
+    offset added to their longitudinal coordinate."""
+
+    start: np.ndarray  # (n + 1,) int64
+    lanes: np.ndarray  # int64
+    offsets: np.ndarray  # float64
+
+    @classmethod
+    def from_network(cls, network: RoadNetwork, table: LaneTable) -> SearchLanes:
+        start, lanes, offsets = [0], [], []
+        graph = network.graph
+        for key in table.keys:
+            _from, _to, _id = key
+            found = [(table.index[key], 0.0)]
+            for to, road in graph.get(_to, {}).items():
+                if road:
+                    found.append((table.index[(_to, to, _id if _id < len(road) else 0)],
+                                  table.rows[table.index[key], LENGTH]))
+            for origin, nexts in graph.items():
+                road = nexts.get(_from)
+                if road:
+                    previous = table.index[(origin, _from, _id if _id < len(road) else 0)]
+                    found.append((previous, -table.rows[previous, LENGTH]))
+            lanes += [lane for lane, _ in found]
+            offsets += [offset for _, offset in found]
+            start.append(len(lanes))
+        return cls(np.array(start, dtype=np.int64), np.array(lanes, dtype=np.int64),
+                   np.array(offsets, dtype=np.float64))
+
+
+@njit(cache=True)
+def neighbours_of(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offsets: np.ndarray, lane: int,
+                  x: float, y: float, own: int, points: np.ndarray, searchable: np.ndarray) -> tuple[int, int]:
+    """Front and rear object (row of `points`, -1: none) of a vehicle at (x, y) searched on lane row
+    `lane`; `own` is the vehicle's row of `points` (-1: not among them), never its own neighbour;
+    objects whose `searchable` is False are ignored."""
+    s_ego = local_coordinates(rows, lane, x, y)[0]
+    best_front, best_rear = np.inf, -np.inf
+    front = rear = -1
+    for j in range(points.shape[0]):
+        if j == own or not searchable[j]:
+            continue
+        for k in range(start[lane], start[lane + 1]):
+            s, d = local_coordinates(rows, lanes[k], points[j, 0], points[j, 1])
+            if on_lane(rows, lanes[k], s, d, ON_LANE_MARGIN):
+                s += offsets[k]
+                if s >= s_ego:
+                    if s <= best_front:  # ties: the last
+                        best_front, front = s, j
+                elif s > best_rear:  # ties: the first
+                    best_rear, rear = s, j
+                break
+    return front, rear
+
+
+@njit(cache=True)
+def neighbours(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offsets: np.ndarray,
+               vehicle_lanes: np.ndarray, points: np.ndarray, searchable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`neighbours_of` for every vehicle i < len(vehicle_lanes) of `points` (the vehicles first,
+    then the obstacles), each on its lane row vehicle_lanes[i]."""
+    n = vehicle_lanes.shape[0]
+    front = np.full(n, -1, dtype=np.int64)
+    rear = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        front[i], rear[i] = neighbours_of(rows, start, lanes, offsets, vehicle_lanes[i], points[i, 0], points[i, 1], i,
+                                          points, searchable)
+    return front, rear
