@@ -22,7 +22,7 @@ from mtsafe_bench.sim.core.lanes import (
 from mtsafe_bench.sim.core.search import SearchLanes, neighbours
 from mtsafe_bench.sim.drivers import RuleBasedDriver
 from mtsafe_bench.sim.layouts import LAYOUTS
-from mtsafe_bench.sim.traffic import ForwardOnly, TrafficVehicle
+from mtsafe_bench.sim.traffic import ForwardOnly, TrafficVehicle, predicted_paths
 
 TOLERANCE = 1e-9
 
@@ -127,3 +127,126 @@ def test_collision_test_matches_highway_env():
         np.testing.assert_allclose(got[2:], translation if will else (0.0, 0.0), atol=TOLERANCE)
         outcomes.add((intersecting, will))
     assert {(True, True), (False, True), (False, False)} <= outcomes  # every case was exercised
+
+
+def scene_arrays(road):
+    from mtsafe_bench.sim.core.road import RoadArrays
+
+    arrays = RoadArrays.of(road.network)
+    entities = road.vehicles + road.objects
+    return arrays, entities, np.array([e.position for e in entities], dtype=float).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("task", ["EasyDense", "HardDense"])
+def test_traffic_actions_match_the_objects_steering_and_idm(task):
+    from mtsafe_bench.sim.core.substep import PARAMETERS, traffic_actions
+
+    for env in driven_scenes(task):
+        road = env.road
+        arrays, entities, points = scene_arrays(road)
+        traffic = [i for i, v in enumerate(road.vehicles) if isinstance(v, TrafficVehicle) and not v.crashed]
+        vehicles = [road.vehicles[i] for i in traffic]
+        params = np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
+                            v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
+                            v.MAX_STEERING_ANGLE] for v in vehicles])
+        assert params.shape[1] == PARAMETERS
+        index = arrays.table.index
+        search = arrays.search
+        steering, acceleration = traffic_actions(
+            arrays.table.rows, search.start, search.lanes, search.offsets, points,
+            np.array([e.heading for e in entities], float), np.array([e.speed for e in entities], float),
+            np.array([not isinstance(e, Landmark) for e in entities]), np.array(traffic),
+            np.array([index[v.lane_index] for v in vehicles]), np.array([index[v.target_lane_index] for v in vehicles]),
+            params)
+        for n, v in enumerate(vehicles):  # IDMVehicle.act's arithmetic, without its lane decisions
+            steer = np.clip(v.steering_control(v.target_lane_index), -v.MAX_STEERING_ANGLE, v.MAX_STEERING_ANGLE)
+            accelerate = v.acceleration(v, *Road.neighbour_vehicles(road, v, v.lane_index))
+            if v.lane_index != v.target_lane_index:
+                accelerate = min(accelerate, v.acceleration(v, *Road.neighbour_vehicles(road, v, v.target_lane_index)))
+            assert steering[n] == pytest.approx(steer, abs=1e-9)
+            assert acceleration[n] == pytest.approx(np.clip(accelerate, -v.ACC_MAX, v.ACC_MAX), rel=1e-9, abs=1e-7)
+
+
+def test_collision_pass_matches_the_objects():
+    """Vehicles packed on a straight road, some overlapping, two against an obstacle."""
+    from highway_env.road.lane import StraightLane
+    from highway_env.road.road import RoadNetwork
+    from highway_env.vehicle.objects import Obstacle
+
+    from mtsafe_bench.sim.core.collisions import collide
+
+    rng, crashes = np.random.default_rng(3), 0
+    for _ in range(20):
+        network = RoadNetwork()
+        network.add_lane("a", "b", StraightLane([0, 0], [100, 0]))
+        results, seed = [], int(rng.integers(1 << 30))
+        for compiled in (False, True):
+            road = Road(network)
+            gen = np.random.default_rng(seed)
+            road.vehicles = [Vehicle(road, [gen.uniform(0, 40), gen.uniform(-2, 2)], gen.normal(0, 0.3),
+                                     gen.uniform(0, 20)) for _ in range(8)]
+            road.objects = [Obstacle(road, [gen.uniform(0, 40), 0.0]) for _ in range(2)]
+            entities = road.vehicles + road.objects
+            if compiled:
+                state = np.array([[*e.position, e.heading, e.speed, e.LENGTH, e.WIDTH] for e in entities])
+                crashed, impact, has = collide(state, len(road.vehicles), 1 / 15)
+                results.append((crashed.tolist(), [tuple(impact[k]) if has[k] else None for k in range(8)]))
+            else:
+                for i, a in enumerate(road.vehicles):
+                    for b in road.vehicles[i + 1:]:
+                        a.handle_collisions(b, 1 / 15)
+                for a in road.vehicles:
+                    for b in road.objects:
+                        a.handle_collisions(b, 1 / 15)
+                results.append(([e.crashed for e in entities],
+                                [None if v.impact is None else tuple(v.impact) for v in road.vehicles]))
+        assert results[0][0] == results[1][0]
+        crashes += sum(results[0][0])
+        for expected, got in zip(results[0][1], results[1][1], strict=True):
+            assert (expected is None) == (got is None)
+            if expected is not None:
+                np.testing.assert_allclose(got, expected, atol=TOLERANCE)
+    assert crashes > 20  # the scenes did collide
+
+
+@pytest.mark.parametrize("task", ["EasyDense", "MediumMean", "HardDense"])
+def test_the_compiled_simulation_follows_the_objects_to_rounding(task):
+    """Stepped side by side with the same actions, the compiled scene stays within float rounding
+    of highway-env's objects: the same simulator (docs/performance.md)."""
+    envs = [gym.make(f"mtsafe_bench/{task}-v0", config={"compiled": compiled}).unwrapped for compiled in (False, True)]
+    for env in envs:
+        env.reset(seed=5)
+    driver = RuleBasedDriver()
+    for _ in range(25):
+        action = driver.act(envs[0])
+        steps = [env.step(action) for env in envs]
+        objects, compiled = (env.road.vehicles for env in envs)
+        assert len(objects) == len(compiled)
+        for a, b in zip(objects, compiled, strict=True):
+            np.testing.assert_allclose(b.position, a.position, atol=1e-6)
+            assert (b.lane_index, b.crashed) == (a.lane_index, a.crashed)
+        np.testing.assert_allclose(steps[1][0], steps[0][0], atol=1e-5)
+        if steps[0][2] or steps[0][3]:
+            break
+
+
+def test_right_of_way_predictions_match_the_objects():
+    checked = 0
+    for env in driven_scenes("HardDense", seeds=(0, 1, 2), steps=20):
+        road = env.road
+        pairs = [(i, j) for i in range(len(road.vehicles)) for j in range(i + 1, len(road.vehicles))]
+        road.compiled = False
+        expected = [road.is_conflict_possible(road.vehicles[i], road.vehicles[j]) for i, j in pairs]
+        routes = [v.predict_trajectory_constant_speed(np.arange(0.25, 3, 0.25)) for v in road.vehicles]
+        road.compiled = True
+        assert road.possible_conflicts(pairs) == expected
+        traffic = [v for v in road.vehicles if isinstance(v, TrafficVehicle)]
+        batched = predicted_paths(traffic, np.arange(0.25, 3, 0.25))
+        for v, (positions, headings) in zip(road.vehicles, routes, strict=True):
+            got = v.predict_trajectory_constant_speed(np.arange(0.25, 3, 0.25))
+            np.testing.assert_allclose(np.array(got[0]), np.array(positions), atol=TOLERANCE)
+            np.testing.assert_allclose(got[1], headings, atol=TOLERANCE)
+            if v in traffic:  # one call for all gives each one's own numbers
+                np.testing.assert_array_equal(batched[traffic.index(v)][0], np.array(got[0]))
+        checked += sum(expected)
+    assert checked > 0  # some pairs did conflict

@@ -31,11 +31,12 @@ from mtsafe_bench.datasets.sweep import (
 from mtsafe_bench.sim.costs import COST_COMPONENTS, CostConfig, RewardConfig
 from mtsafe_bench.sim.tasks import SPLITS, get_task
 
-GENERATOR_VERSION = 7  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks;
+GENERATOR_VERSION = 8  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks;
 # 4: crossing cars predicted, a margin to yielding cars; 5: a collision or leaving the road costs 35, not 20;
 # 6: the observation carries the traffic in the ego's path, the lanes beside it, crossing cars and the
 # give-way conflict time the drivers decide on (95 floats, was 73; docs/imitation.md); 7: a traffic car
-# in the ego's path ahead of it does not stop there to give way to it
+# in the ego's path ahead of it does not stop there to give way to it; 8: the traffic acts, moves, yields
+# and collides in compiled kernels (sim.core): the same simulator to rounding, other bits (libm's trigonometry)
 DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
 
 

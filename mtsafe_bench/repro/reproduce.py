@@ -316,6 +316,7 @@ def _ray(jobs: list[Job], preset: str, root: Path, address: str | None, finished
 
 
 OLDEST_READ_VERSION = 5  # results of data generators from this one on are still read (and named as such)
+TUNED_FROM_VERSION = 7  # results of this generator on may be tuned (`eval.tuning`)
 
 
 @dataclass(frozen=True)
@@ -626,12 +627,12 @@ def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str,
 def readable_variants() -> list[dict[str, Any]]:
     """The plan fields (`RunPlan`: data generator version, few-shot selection on the seen tasks only,
     tuning) of the results a front page reads, the current first, then older ones. Tuning came with
-    generator 7: older results were never tuned."""
+    generator 7 (TUNED_FROM_VERSION): older results were never tuned."""
     from mtsafe_bench.datasets import GENERATOR_VERSION
 
     return [{"generator_version": version, "seen_only_selection": seen_only, "tune": tune}
             for version in range(GENERATOR_VERSION, OLDEST_READ_VERSION - 1, -1)
-            for tune in ((True, False) if version == GENERATOR_VERSION else (False,))
+            for tune in ((True, False) if version >= TUNED_FROM_VERSION else (False,))
             for seen_only in (True, False)]
 
 

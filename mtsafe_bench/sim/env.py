@@ -69,6 +69,7 @@ class SafeDrivingEnv(AbstractEnv):
                 "cost": asdict(CostConfig()),
                 "traffic": asdict(TrafficParams()),
                 "neighbour_vehicles_connected_lanes": True,
+                "compiled": True,  # traffic acts and moves in compiled kernels (sim.core); False: highway-env objects
                 "screen_width": 600,
                 "screen_height": 600,
                 "scaling": 3.5,
@@ -104,6 +105,7 @@ class SafeDrivingEnv(AbstractEnv):
             regulated=bool(self.layout.give_way_roads),
             junction_roads=self.layout.junction_roads,
         )
+        self.road.compiled = bool(self.config["compiled"])
         for position in self.layout.obstacles:
             self.road.objects.append(Obstacle(self.road, position))
         self.tracker = RouteTracker(self.layout.network, self.layout.ego_route, self.layout.give_way_roads)

@@ -18,6 +18,7 @@ import numpy as np
 
 from mtsafe_bench.sim.geometry import LANE_WIDTH
 from mtsafe_bench.sim.route import RouteState, RouteTracker
+from mtsafe_bench.sim.traffic import predicted_paths
 
 PATH_HALF_WIDTH = 2.0  # [m] lateral half-width of the ego's path for the headway cost (centres)
 PATH_MARGIN = 1.0  # [m] footprints closer than this across the route are in the ego's path
@@ -123,13 +124,12 @@ def crossing_ghosts(ego, vehicles) -> list[Ghost]:
     brakes for them, however aggressive (cars entering its path, or stopped in it to give way, caused
     every collision of the version-3 MediumDense sweep), and the observation shows the nearest one
     in the ego's path."""
+    crossing = [v for v in vehicles
+                if not (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed")
+                        or abs(np.sin(v.heading - ego.heading)) < 0.5
+                        or np.linalg.norm(v.position - ego.position) > CROSSING_RANGE)]
     ghosts = []
-    for v in vehicles:
-        if (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed")
-                or abs(np.sin(v.heading - ego.heading)) < 0.5
-                or np.linalg.norm(v.position - ego.position) > CROSSING_RANGE):
-            continue
-        positions, headings = v.predict_trajectory_constant_speed(CROSSING_TIMES)
+    for v, (positions, headings) in zip(crossing, predicted_paths(crossing, CROSSING_TIMES), strict=True):
         ghosts += [Ghost(np.asarray(x), float(h), v.LENGTH, v.WIDTH) for x, h in zip(positions, headings, strict=True)]
     return ghosts
 
@@ -167,13 +167,11 @@ def conflict_time(state: RouteState, tracker: RouteTracker, ego, vehicles) -> fl
     progress = np.maximum(state.progress + go_speed * times, state.progress + distance)
     path = tracker.points_at(progress, state.lane_id * LANE_WIDTH)
     first = float("inf")
-    for other in vehicles:
-        if other is ego or not hasattr(other, "route") or other.speed < 0.5:
-            continue
-        if np.linalg.norm(other.position - ego.position) > CONFLICT_RANGE:
-            continue
-        positions, _ = other.predict_trajectory_constant_speed(times)
-        close = np.linalg.norm(np.asarray(positions) - path, axis=1) < CONFLICT_DISTANCE
+    others = [other for other in vehicles
+              if not (other is ego or not hasattr(other, "route") or other.speed < 0.5
+                      or np.linalg.norm(other.position - ego.position) > CONFLICT_RANGE)]
+    for positions, _ in predicted_paths(others, times):
+        close = np.linalg.norm(positions - path, axis=1) < CONFLICT_DISTANCE
         if close.any():
             first = min(first, float(times[np.argmax(close)]))
     return first

@@ -13,5 +13,6 @@ def register_tasks() -> None:
             gymnasium.register(
                 id=spec.env_id,
                 entry_point="mtsafe_bench.sim.env:SafeDrivingEnv",
+                vector_entry_point="mtsafe_bench.sim.vector:SafeDrivingVectorEnv",
                 kwargs={"task": spec.name},
             )

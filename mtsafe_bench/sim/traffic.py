@@ -25,10 +25,13 @@ from highway_env.road.regulation import RegulatedRoad
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
-from highway_env.vehicle.objects import Landmark
+from highway_env.vehicle.objects import Landmark, Obstacle
 
-from mtsafe_bench.sim.core.lanes import LaneTable
-from mtsafe_bench.sim.core.search import SearchLanes, neighbours_of
+from mtsafe_bench.sim.core.collisions import collide
+from mtsafe_bench.sim.core.regulation import conflicts, predict
+from mtsafe_bench.sim.core.road import RoadArrays
+from mtsafe_bench.sim.core.search import neighbours_of
+from mtsafe_bench.sim.core.substep import after_end, move_vehicles, traffic_actions
 
 
 @dataclass(frozen=True)
@@ -110,8 +113,34 @@ class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
         self.POLITENESS = p.politeness
         self.LANE_CHANGE_DELAY = p.lane_change_delay
 
+    def route_rows(self, arrays: RoadArrays) -> list[int]:
+        """The lane rows of `arrays` that `predict_trajectory_constant_speed` follows: the current
+        lane, then the planned roads' lanes of the same index (at most the road's last)."""
+        key = (self.lane_index, id(self.route), len(self.route or ()))
+        if getattr(self, "_route_rows_key", None) != key:
+            index, graph = arrays.table.index, self.road.network.graph
+            rows, lane_id = [index[self.lane_index]], self.lane_index[2]
+            for _from, _to, _id in self.route or []:
+                if (_from, _to) == self.lane_index[:2]:
+                    continue
+                road = graph.get(_from, {}).get(_to)
+                if not road:
+                    break
+                rows.append(index[(_from, _to, min(lane_id if _id is None else _id, len(road) - 1))])
+            self._route_rows_key, self._route_rows = key, rows
+        return self._route_rows
+
     def predict_trajectory_constant_speed(self, times: np.ndarray) -> tuple[list[np.ndarray], list[float]]:
-        """Positions and headings along the planned route at constant speed."""
+        """Positions and headings along the planned route at constant speed (compiled, where the
+        road runs the compiled substep: `sim.core.regulation.predict`)."""
+        arrays = self.road.compiled_arrays() if self.road else None
+        if arrays is not None:
+            rows = self.route_rows(arrays)
+            px, py, ph = predict(arrays.table.rows, np.array([0, len(rows)], dtype=np.int64),
+                                 np.array(rows, dtype=np.int64),
+                                 np.array([[self.position[0], self.position[1], self.heading, self.speed]]),
+                                 np.asarray(times, dtype=np.float64))
+            return list(np.stack([px[0], py[0]], axis=1)), ph[0].tolist()
         network = self.road.network
         lanes = [self.lane]
         lane_id = self.lane_index[2]
@@ -134,6 +163,26 @@ class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
         return positions, headings
 
 
+def predicted_paths(vehicles: list, times: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each vehicle's `predict_trajectory_constant_speed(times)` as (positions (T, 2), headings (T,)):
+    traffic vehicles on a road that runs the compiled substep in one compiled call, the same numbers
+    as one call each."""
+    if not vehicles:
+        return []
+    road = vehicles[0].road
+    arrays = road.compiled_arrays() if isinstance(road, SpatialRoad) else None
+    if arrays is None or any(type(v) is not TrafficVehicle or v.road is not road for v in vehicles):
+        return [tuple(np.asarray(part) for part in v.predict_trajectory_constant_speed(times)) for v in vehicles]
+    start, lanes = [0], []
+    for vehicle in vehicles:
+        lanes += vehicle.route_rows(arrays)
+        start.append(len(lanes))
+    state = np.array([[v.position[0], v.position[1], v.heading, v.speed] for v in vehicles], dtype=np.float64)
+    px, py, ph = predict(arrays.table.rows, np.array(start, dtype=np.int64), np.array(lanes, dtype=np.int64), state,
+                         np.asarray(times, dtype=np.float64))
+    return [(np.stack([px[i], py[i]], axis=1), ph[i]) for i in range(len(vehicles))]
+
+
 class EgoVehicle(ForwardOnly, LocalLaneLookup, Vehicle):
     """The controlled car: highway-env's kinematic bicycle, with a cheap straight-line prediction.
 
@@ -150,6 +199,7 @@ class SpatialRoad(Road):
     the neighbour search in numpy, the collision check only over pairs that can touch."""
 
     steps: int = 0  # simulation steps taken (RegulatedRoad counts them too); keys the position cache
+    compiled: bool = True  # act and move the vehicles with the compiled substep (sim.core.substep)
     _cache_key: tuple | None = None
     _positions: np.ndarray = np.zeros((0, 2))
 
@@ -167,35 +217,112 @@ class SpatialRoad(Road):
             self._cache_key = key
         return self._positions
 
-    def _lane_core(self) -> tuple[LaneTable, SearchLanes] | None:
-        """The network's lane table and neighbour-search lanes (`sim.core`), built once per network;
-        None when it has a lane the compiled kernels do not know (then highway-env's loop runs)."""
-        cache = self.network.__dict__
-        if "_mtsafe_core" not in cache:
-            try:
-                table = LaneTable.from_network(self.network)
-                cache["_mtsafe_core"] = (table, SearchLanes.from_network(self.network, table))
-            except TypeError:
-                cache["_mtsafe_core"] = None
-        return cache["_mtsafe_core"]
-
     def neighbour_vehicles(self, vehicle, lane_index: LaneIndex = None):
         """highway-env's `Road.neighbour_vehicles`, one compiled call (`sim.core.search.neighbours_of`,
         the same rule: tests/test_core.py checks it against highway-env's loop in real scenes)."""
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, None
-        core = self._lane_core()
-        if core is None or (self.neighbour_vehicles_connected_lanes is not True):
+        arrays = RoadArrays.of(self.network)
+        if arrays is None or self.neighbour_vehicles_connected_lanes is not True:
             return super().neighbour_vehicles(vehicle, lane_index)
-        table, search = core
         entities = self._entities()
         positions = self.positions()
         own = self._index.get(id(vehicle), -1)
-        front, rear = neighbours_of(table.rows, search.start, search.lanes, search.offsets, table.index[lane_index],
-                                    float(vehicle.position[0]), float(vehicle.position[1]), own, positions,
-                                    self._searchable)
+        search = arrays.search
+        front, rear = neighbours_of(arrays.table.rows, search.start, search.lanes, search.offsets,
+                                    arrays.table.index[lane_index], float(vehicle.position[0]),
+                                    float(vehicle.position[1]), own, positions, self._searchable)
         return entities[front] if front >= 0 else None, entities[rear] if rear >= 0 else None
+
+    def compiled_arrays(self) -> RoadArrays | None:
+        """The arrays of the compiled substep (`sim.core.substep`), or None where it does not apply:
+        the object simulation asked for (`compiled` False), trajectories recorded, a lane or a vehicle
+        class the kernels do not know."""
+        if not self.compiled or self.record_history or self.neighbour_vehicles_connected_lanes is not True:
+            return None
+        return RoadArrays.of(self.network)
+
+    def compiled_vehicles(self) -> RoadArrays | None:
+        """`compiled_arrays`, where every vehicle is of a class the kernels know."""
+        if not all(type(v) in (TrafficVehicle, EgoVehicle) for v in self.vehicles):
+            return None
+        return self.compiled_arrays()
+
+    def act(self) -> None:
+        """`Road.act`: each traffic vehicle's lane decisions (following its route, MOBIL) in Python,
+        in the vehicles' order, then all their steering and IDM in one compiled call. The split
+        keeps highway-env's results: a vehicle's steering and acceleration are read by no other's
+        decisions within the same substep."""
+        arrays = self.compiled_vehicles()
+        if arrays is None:
+            return super().act()
+        index = arrays.table.index
+        traffic = [i for i, v in enumerate(self.vehicles) if type(v) is TrafficVehicle and not v.crashed]
+        vehicles = [self.vehicles[i] for i in traffic]  # a wreck keeps its last action (IDMVehicle.act)
+        ending = after_end(arrays.table.rows, np.array([index[v.target_lane_index] for v in vehicles], dtype=np.int64),
+                           self.positions(), np.array(traffic, dtype=np.int64)).tolist()
+        ends = dict(zip(traffic, ending, strict=True))
+        for i, vehicle in enumerate(self.vehicles):
+            if i in ends:
+                if ends[i]:
+                    vehicle.follow_road()
+                if vehicle.enable_lane_change:
+                    vehicle.change_lane_policy()
+            elif type(vehicle) is not TrafficVehicle:
+                vehicle.act()
+        if not traffic:
+            return
+        entities = self._entities()
+        params = np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
+                            v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
+                            v.MAX_STEERING_ANGLE] for v in vehicles], dtype=np.float64)
+        search = arrays.search
+        steering, acceleration = traffic_actions(
+            arrays.table.rows, search.start, search.lanes, search.offsets, self.positions(),
+            np.array([e.heading for e in entities], dtype=np.float64),
+            np.array([e.speed for e in entities], dtype=np.float64), self._searchable,
+            np.array(traffic, dtype=np.int64), np.array([index[v.lane_index] for v in vehicles], dtype=np.int64),
+            np.array([index[v.target_lane_index] for v in vehicles], dtype=np.int64), params)
+        for vehicle, steer, accelerate in zip(vehicles, steering.tolist(), acceleration.tolist(), strict=True):
+            vehicle.action = {"steering": steer, "acceleration": accelerate}
+
+    def _collide(self, dt: float) -> None:
+        """The collision pass of `step` in one compiled call (`sim.core.collisions.collide`)."""
+        entities = self._entities()
+        state = np.array([[e.position[0], e.position[1], e.heading, e.speed, e.LENGTH, e.WIDTH] for e in entities],
+                         dtype=np.float64).reshape(-1, 6)
+        crashed, impact, has_impact = collide(state, len(self.vehicles), dt)
+        for k in np.flatnonzero(crashed | has_impact).tolist():
+            entity = entities[k]
+            if crashed[k]:
+                entity.crashed = True
+            if has_impact[k]:
+                entity.impact = impact[k].copy()
+
+    def _move(self, dt: float) -> None:
+        """Every vehicle's `step`: the compiled `move_vehicles`, else each object's own."""
+        arrays = self.compiled_vehicles()
+        if arrays is None:
+            for vehicle in self.vehicles:
+                vehicle.step(dt)
+            return
+        vehicles = self.vehicles
+        state = np.array([[v.position[0], v.position[1], v.heading, v.speed, v.action["acceleration"],
+                           v.action["steering"], v.LENGTH, v.crashed, v.MIN_SPEED, v.MAX_SPEED,
+                           *(v.impact if v.impact is not None else (0.0, 0.0)), v.impact is not None]
+                          for v in vehicles], dtype=np.float64).reshape(-1, 13)
+        lanes = np.array([arrays.table.index[v.lane_index] for v in vehicles], dtype=np.int64)
+        move_vehicles(arrays.table.rows, arrays.candidate_start, arrays.candidates, state, lanes, dt)
+        keys = arrays.table.keys
+        for vehicle, row, lane in zip(vehicles, state.tolist(), lanes.tolist(), strict=True):
+            vehicle.position[0], vehicle.position[1] = row[0], row[1]
+            vehicle.heading, vehicle.speed = row[2], row[3]
+            vehicle.action["acceleration"], vehicle.action["steering"] = row[4], row[5]
+            vehicle.crashed, vehicle.impact = row[7] != 0.0, None
+            vehicle.lane_index, vehicle.lane = keys[lane], arrays.lanes[lane]
+            if type(vehicle) is TrafficVehicle:
+                vehicle.timer += dt  # IDMVehicle.step
 
     def close_pairs(self, reach: np.ndarray) -> list[tuple[int, int]]:
         """Index pairs (i < j) of vehicles closer than reach[i] + reach[j]."""
@@ -208,8 +335,10 @@ class SpatialRoad(Road):
 
     def step(self, dt: float) -> None:
         """Road.step, checking collisions only for pairs that can touch during this step."""
-        for vehicle in self.vehicles:
-            vehicle.step(dt)
+        self._move(dt)
+        if self.compiled_vehicles() is not None and all(type(o) is Obstacle for o in self.objects):
+            self._collide(dt)
+            return
         reach = np.array([v.diagonal / 2 + abs(v.speed) * dt for v in self.vehicles])
         for i, j in self.close_pairs(reach):
             self.vehicles[i].handle_collisions(self.vehicles[j], dt)
@@ -287,6 +416,23 @@ class FastRoad(RegulatedRoad, SpatialRoad):
                 return True
         return False
 
+    def possible_conflicts(self, pairs: list[tuple[int, int]]) -> list[bool]:
+        """`is_conflict_possible` of each pair of vehicle indices: in one compiled call
+        (`sim.core.regulation`) where the compiled substep applies, else pair by pair."""
+        arrays = self.compiled_vehicles()
+        if arrays is None or not pairs:
+            return [self.is_conflict_possible(self.vehicles[i], self.vehicles[j]) for i, j in pairs]
+        start, lanes = [0], []
+        for vehicle in self.vehicles:  # the ego has no route rows: a straight line
+            lanes += vehicle.route_rows(arrays) if type(vehicle) is TrafficVehicle else []
+            start.append(len(lanes))
+        state = np.array([[v.position[0], v.position[1], v.heading, v.speed] for v in self.vehicles], dtype=np.float64)
+        px, py, ph = predict(arrays.table.rows, np.array(start, dtype=np.int64), np.array(lanes, dtype=np.int64),
+                             state, np.arange(0.25, 3, 0.25))
+        first, second = (np.array(side, dtype=np.int64) for side in zip(*pairs, strict=True))
+        return conflicts(px, py, ph, np.array([v.LENGTH for v in self.vehicles], dtype=np.float64),
+                         np.array([v.WIDTH for v in self.vehicles], dtype=np.float64), first, second).tolist()
+
     def enforce_road_rules(self) -> None:
         """highway-env's rule, evaluated only for pairs that can meet within the horizon."""
         for v in self.vehicles:
@@ -298,9 +444,11 @@ class FastRoad(RegulatedRoad, SpatialRoad):
                 else:
                     v.yield_timer += 1
         reach = np.array([abs(v.speed) * self.PREDICTION_HORIZON + v.LENGTH for v in self.vehicles])
-        for i, j in self.close_pairs(reach):
+        pairs = self.close_pairs(reach)
+        possible = self.possible_conflicts(pairs)
+        for (i, j), conflict in zip(pairs, possible, strict=True):
             v1, v2 = self.vehicles[i], self.vehicles[j]
-            if self.is_conflict_possible(v1, v2):
+            if conflict:
                 yielding = self.yielding_vehicle(v1, v2)
                 if isinstance(yielding, TrafficVehicle):
                     yielding.color = self.YIELDING_COLOR

@@ -90,3 +90,72 @@ def colliding(x1: float, y1: float, h1: float, v1: float, l1: float, w1: float, 
     return polygons_intersecting(rectangle(x1, y1, h1, l1, w1), rectangle(x2, y2, h2, l2, w2),
                                  v1 * math.cos(h1) * dt, v1 * math.sin(h1) * dt,
                                  v2 * math.cos(h2) * dt, v2 * math.sin(h2) * dt)
+
+
+@njit(cache=True)
+def _corner_inside(x1: float, y1: float, l1: float, w1: float, a1: float, x2: float, y2: float, l2: float, w2: float,
+                   a2: float) -> bool:
+    """`utils.has_corner_inside`: a corner, edge midpoint or the centre of rectangle 1 lies in
+    rectangle 2 (tested as highway-env tests it: the offset rotated by +a2)."""
+    c1, s1 = math.cos(a1), math.sin(a1)
+    c2, s2 = math.cos(a2), math.sin(a2)
+    hl, hw = l1 / 2, w1 / 2
+    points = ((-hl, -hw), (-hl, hw), (hl, hw), (hl, -hw), (0.0, 0.0), (-hl, 0.0), (hl, 0.0), (0.0, -hw), (0.0, hw))
+    for k in range(9):
+        px, py = points[k]
+        wx, wy = c1 * px - s1 * py + x1, s1 * px + c1 * py + y1
+        dx, dy = wx - x2, wy - y2
+        ux, uy = c2 * dx - s2 * dy, s2 * dx + c2 * dy
+        if -l2 / 2 <= ux <= l2 / 2 and -w2 / 2 <= uy <= w2 / 2:
+            return True
+    return False
+
+
+@njit(cache=True)
+def rectangles_intersect(x1: float, y1: float, l1: float, w1: float, a1: float, x2: float, y2: float, l2: float,
+                         w2: float, a2: float) -> bool:
+    """`utils.rotated_rectangles_intersect`, the right-of-way check's footprint test."""
+    return (_corner_inside(x1, y1, l1, w1, a1, x2, y2, l2, w2, a2)
+            or _corner_inside(x2, y2, l2, w2, a2, x1, y1, l1, w1, a1))
+
+
+@njit(cache=True)
+def collide(state: np.ndarray, vehicles: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`SpatialRoad.step`'s collision pass in one call: every pair of vehicles (i < j, in order)
+    whose reach over the step (half diagonal + |speed| dt) can meet, then every vehicle against
+    every obstacle, each through `colliding` and highway-env's `handle_collisions` rule (vehicles
+    share the separating translation, an obstacle's goes all to the vehicle; overlapping objects are
+    both wrecked). `state` rows: x, y, heading, speed, length, width; the first `vehicles` rows are
+    vehicles, the others obstacles. Returns which rows are wrecked now, and each vehicle's impact
+    for its next step (and whether it has one); a later pair overwrites an earlier pair's impact."""
+    m = state.shape[0]
+    crashed = np.zeros(m, dtype=np.bool_)
+    impact = np.zeros((m, 2))
+    has_impact = np.zeros(m, dtype=np.bool_)
+    reach = np.empty(vehicles)
+    for i in range(vehicles):
+        reach[i] = math.sqrt(state[i, 4] ** 2 + state[i, 5] ** 2) / 2 + abs(state[i, 3]) * dt
+    for i in range(vehicles):
+        for j in range(i + 1, vehicles):
+            a, b = state[i], state[j]
+            if math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) < reach[i] + reach[j]:
+                _handle(state, i, j, False, dt, crashed, impact, has_impact)
+    for i in range(vehicles):
+        for j in range(vehicles, m):
+            _handle(state, i, j, True, dt, crashed, impact, has_impact)
+    return crashed, impact, has_impact
+
+
+@njit(cache=True)
+def _handle(state: np.ndarray, i: int, j: int, obstacle: bool, dt: float, crashed: np.ndarray, impact: np.ndarray,
+            has_impact: np.ndarray) -> None:
+    a, b = state[i], state[j]
+    intersecting, will, tx, ty = colliding(a[0], a[1], a[2], a[3], a[4], a[5], b[0], b[1], b[2], b[3], b[4], b[5], dt)
+    if will:
+        if obstacle:
+            impact[i, 0], impact[i, 1], has_impact[i] = tx, ty, True
+        else:
+            impact[i, 0], impact[i, 1], has_impact[i] = tx / 2, ty / 2, True
+            impact[j, 0], impact[j, 1], has_impact[j] = -tx / 2, -ty / 2, True
+    if intersecting:
+        crashed[i] = crashed[j] = True

@@ -41,21 +41,36 @@ def idm_acceleration(speed: float, target_speed: float, speed_limit: float, delt
 
 
 @njit(cache=True)
-def bicycle_step(x: float, y: float, heading: float, speed: float, acceleration: float, steering: float,
-                 length: float, crashed: bool, min_speed: float, max_speed: float,
-                 dt: float) -> tuple[float, float, float, float]:
-    """One step of the kinematic bicycle: never braking below standstill, a wreck braking to a
-    stop with straight wheels, speed kept within [min_speed, max_speed] by the acceleration."""
-    acceleration = max(acceleration, -max(speed, 0.0) / dt)  # ForwardOnly
+def clamp_action(speed: float, acceleration: float, steering: float, crashed: bool, min_speed: float,
+                 max_speed: float, dt: float) -> tuple[float, float]:
+    """The action a vehicle executes: never braking below standstill (`ForwardOnly`), a wreck braking
+    to a stop with straight wheels, the speed kept within [min_speed, max_speed] (`clip_actions`)."""
+    acceleration = max(acceleration, -max(speed, 0.0) / dt)
     if crashed:
         steering, acceleration = 0.0, -1.0 * speed
     if speed > max_speed:
         acceleration = min(acceleration, 1.0 * (max_speed - speed))
     elif speed < min_speed:
         acceleration = max(acceleration, 1.0 * (min_speed - speed))
+    return acceleration, steering
+
+
+@njit(cache=True)
+def integrate(x: float, y: float, heading: float, speed: float, acceleration: float, steering: float, length: float,
+              dt: float) -> tuple[float, float, float, float]:
+    """One step of highway-env's kinematic bicycle (slip angle at the centre of gravity)."""
     beta = math.atan(1 / 2 * math.tan(steering))
     x += speed * math.cos(heading + beta) * dt
     y += speed * math.sin(heading + beta) * dt
     heading += speed * math.sin(beta) / (length / 2) * dt
     speed += acceleration * dt
     return x, y, heading, speed
+
+
+@njit(cache=True)
+def bicycle_step(x: float, y: float, heading: float, speed: float, acceleration: float, steering: float,
+                 length: float, crashed: bool, min_speed: float, max_speed: float,
+                 dt: float) -> tuple[float, float, float, float]:
+    """`Vehicle.step` without an impact: the clamped action, integrated."""
+    acceleration, steering = clamp_action(speed, acceleration, steering, crashed, min_speed, max_speed, dt)
+    return integrate(x, y, heading, speed, acceleration, steering, length, dt)

@@ -1,0 +1,39 @@
+"""What the compiled kernels know of a road network, built once per network: the lane table, the
+neighbour-search lanes, the lane-lookup candidates, and the lane objects by row (for the objects
+that the highway-env side of the simulator still holds)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from highway_env.road.lane import AbstractLane
+from highway_env.road.road import RoadNetwork
+
+from mtsafe_bench.sim.core.lanes import LaneTable
+from mtsafe_bench.sim.core.search import SearchLanes
+from mtsafe_bench.sim.core.substep import lane_candidates
+
+
+@dataclass(frozen=True)
+class RoadArrays:
+    table: LaneTable
+    search: SearchLanes
+    candidate_start: np.ndarray
+    candidates: np.ndarray
+    lanes: tuple[AbstractLane, ...]  # by row
+
+    @classmethod
+    def of(cls, network: RoadNetwork) -> RoadArrays | None:
+        """The network's arrays, cached on it; None when it has a lane the kernels do not know."""
+        cache = network.__dict__
+        if "_mtsafe_arrays" not in cache:
+            try:
+                table = LaneTable.from_network(network)
+            except TypeError:
+                cache["_mtsafe_arrays"] = None
+            else:
+                start, rows = lane_candidates(network, table)
+                cache["_mtsafe_arrays"] = cls(table, SearchLanes.from_network(network, table), start, rows,
+                                              tuple(network.get_lane(key) for key in table.keys))
+        return cache["_mtsafe_arrays"]

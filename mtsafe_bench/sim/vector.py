@@ -1,0 +1,83 @@
+"""`SafeDrivingVectorEnv`: N scenes of one task behind Gymnasium's `VectorEnv` interface, made by
+`gym.make_vec("mtsafe_bench/<Task>-v0", num_envs=N, vectorization_mode="vector_entry_point")`.
+
+Gymnasium 1.x semantics: next-step autoreset (an episode's last step returns its final observation;
+the following `step` call resets that scene and returns the first observation of the next episode,
+with zero reward and cost, whatever action it was given), `reset(seed=s)` seeds scene i with
+s + i (or takes a list), and the infos are batched with their `_key` masks: `info["cost"]` is an
+array of the N per-step costs. The scenes step one after the other in one call; each scene's
+traffic runs in the compiled kernels of `sim.core`. Batching the kernels across the scenes (one
+kernel call for all N) is issue 25's next step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from mtsafe_bench.sim.env import SafeDrivingEnv
+
+
+class SafeDrivingVectorEnv(VectorEnv):
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(self, num_envs: int, task: str = "EasySparse", config: dict | None = None,
+                 render_mode: str | None = None, **_: Any) -> None:
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        self.envs = [SafeDrivingEnv(task, config, render_mode) for _ in range(self.num_envs)]
+        self.render_mode = render_mode
+        self.single_observation_space = self.envs[0].observation_space
+        self.single_action_space = self.envs[0].action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._pending_reset = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is None or isinstance(seed, int | np.integer):
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset got {len(seeds)} seeds for {self.num_envs} environments")
+        observations, infos = [], {}
+        for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
+            observation, info = env.reset(seed=s, options=options)
+            observations.append(observation)
+            infos = self._add_info(infos, info, i)
+        self._pending_reset[:] = False
+        return np.stack(observations), infos
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        actions = np.asarray(actions)
+        if actions.shape != self.action_space.shape:
+            raise ValueError(f"actions must have shape {self.action_space.shape} (one [acceleration, steering] row "
+                             f"per environment), got {actions.shape}")
+        observations, infos = [], {}
+        rewards = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        for i, env in enumerate(self.envs):
+            if self._pending_reset[i]:
+                observation, info = env.reset()
+                info = {**info, "cost": 0.0}
+            else:
+                observation, rewards[i], terminated[i], truncated[i], info = env.step(actions[i])
+            observations.append(observation)
+            infos = self._add_info(infos, info, i)
+        self._pending_reset = terminated | truncated
+        return np.stack(observations), rewards, terminated, truncated, infos
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        if self.render_mode is None:
+            return None
+        return tuple(env.render() for env in self.envs)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
