@@ -1,9 +1,11 @@
 """The imitation gap: how often the scripted driver, its data and behaviour cloning fail, per task.
 
-    python benchmarks/imitation_gap.py [--preset cpu] [--episodes 17] [--tasks all] [--out runs/imitation-gap]
+    python benchmarks/imitation_gap.py [--preset cpu] [--episodes 17] [--seeds 1] [--tasks all] [--out DIR]
 
-Trains `bc-safe` under the `standard` protocol on the preset's datasets (one seed), evaluates it and
-the scripted `behavior` driver on the same `--episodes` evaluation seeds per task, and prints per
+Trains `bc-safe` under the `standard` protocol on the preset's datasets (`--seeds` training seeds,
+their episodes pooled: one model's Hard failure rate moved from 11% to 19% between data that differ
+only in rounding, docs/imitation.md), evaluates them and the scripted `behavior` driver (seed 0)
+on the same `--episodes` evaluation seeds per task, and prints per
 task and per difficulty the failure rate (collision or leaving the road) of the behaviour data, of
 `behavior` and of `bc-safe`, with 95% Wilson intervals, arrival rates, the failures by kind
 (`mtsafe_bench.sim.failures`) and whether bc-safe meets the target of issue 22: at most 2x the data's
@@ -54,7 +56,8 @@ def verdict(failed: int, n: int, data_rate: float, arrived: int) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="cpu")
-    parser.add_argument("--episodes", type=int, default=17, help="evaluation episodes per task")
+    parser.add_argument("--episodes", type=int, default=17, help="evaluation episodes per task and seed")
+    parser.add_argument("--seeds", type=int, default=1, help="training seeds of bc-safe, their episodes pooled")
     parser.add_argument("--tasks", default="all", help="a split or comma-separated task names")
     parser.add_argument("--out", type=Path, default=Path("runs/imitation-gap"))
     parser.add_argument("--workers", type=int, default=None)
@@ -64,9 +67,10 @@ def main() -> None:
     data = data_failures(args.preset, tasks)
     records = []
     for agent in AGENTS:
-        plan = run(agent, "standard", args.preset, root=args.out, workers=args.workers, seeds=[0], tasks=tasks,
+        seeds = range(args.seeds if agent == "bc-safe" else 1)  # the scripted driver has nothing to train
+        plan = run(agent, "standard", args.preset, root=args.out, workers=args.workers, seeds=seeds, tasks=tasks,
                    episodes=args.episodes)
-        records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] == 0]
+        records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] in seeds]
     frame = pd.DataFrame(records).drop_duplicates(["agent", "task", "seed", "episode"])
     frame["failed"] = frame["crashed"] | frame["off_road"]
 

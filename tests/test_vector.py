@@ -35,3 +35,15 @@ def test_bad_actions_raise(actions):
     env.reset(seed=0)
     with pytest.raises(ValueError):
         env.step(actions)
+
+
+def test_a_scene_is_the_same_in_a_batch_of_one_and_of_eight():
+    seeds = [11, 12, 13, 14, 15, 16, 17, 18]
+    batch = gym.make_vec("mtsafe_bench/MediumMean-v0", num_envs=8, vectorization_mode="vector_entry_point")
+    single = gym.make_vec("mtsafe_bench/MediumMean-v0", num_envs=1, vectorization_mode="vector_entry_point")
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-0.3, 0.6, (20, 8, 2))
+    observations = [batch.reset(seed=seeds)[0]] + [batch.step(a)[0] for a in actions]
+    for k in (0, 5):
+        alone = [single.reset(seed=seeds[k])[0]] + [single.step(a[k:k + 1])[0] for a in actions]
+        np.testing.assert_array_equal(np.stack(alone)[:, 0], np.stack(observations)[:, k])
