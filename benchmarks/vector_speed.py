@@ -1,0 +1,54 @@
+"""Batched stepping: environment steps per second per core of the native vector env at N scenes,
+against one stock highway-env environment, in one process (one core).
+
+    python benchmarks/vector_speed.py [--task MediumMean] [--sizes 1,8,64] [--steps 60]
+
+Each size steps `gym.make_vec(..., num_envs=N, vectorization_mode="vector_entry_point")` for
+`--steps` calls with a fixed mild action (0.2 throttle, straight wheels; episodes that end reset
+themselves, as a collection run's would), counting N environment steps per call. The stock env
+(intersection-v0 for Medium and Hard, highway-v0 for Easy, as in env_speed.py) idles at the same
+traffic. Printed: steps/s and the ratio to stock (issue 25's target at N = 64: 100x).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+from env_speed import STOCK, time_stock
+
+import mtsafe_bench
+
+
+def time_vector(task: str, size: int, calls: int) -> tuple[float, float]:
+    env = gym.make_vec(f"mtsafe_bench/{task}-v0", num_envs=size, vectorization_mode="vector_entry_point")
+    env.reset(seed=0)
+    action = np.tile([0.2, 0.0], (size, 1))
+    for _ in range(5):  # warm up: numba's cached kernels load on the first step
+        env.step(action)
+    counts = []
+    start = time.perf_counter()
+    for _ in range(calls):
+        *_, infos = env.step(action)
+        counts.append(float(np.mean(infos["vehicles"])))
+    return size * calls / (time.perf_counter() - start), float(np.mean(counts))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="MediumMean")
+    parser.add_argument("--sizes", default="1,8,64")
+    parser.add_argument("--steps", type=int, default=60)
+    args = parser.parse_args()
+    kind = STOCK[mtsafe_bench.get_task(args.task).scenario]
+    for size in (int(s) for s in args.sizes.split(",")):
+        rate, vehicles = time_vector(args.task, size, args.steps)
+        stock, stock_vehicles = time_stock(kind, round(vehicles), 300, seed=0)
+        print(f"{args.task} N={size:3d}: {rate:8.1f} steps/s ({vehicles:.1f} vehicles); {kind} {stock:6.1f} steps/s "
+              f"({stock_vehicles:.1f} vehicles); ratio {rate / stock:6.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
