@@ -6,10 +6,11 @@ What changes against stock highway-env, and why:
   later in the same process.
 - Lane lookup after each simulation step searches the vehicle's current road and its successors
   (then the whole network only if that fails), instead of every lane of the map.
-- `SpatialRoad` runs highway-env's neighbour search (IDM's leader and follower, the main cost) as
-  one compiled call of the array core (`sim.core.search`) with the same selection rule, and
-  pre-filters the collision and right-of-way checks to the pairs close enough to matter; all three
-  are quadratic in the number of vehicles.
+- `SpatialRoad` (and `FastRoad` on it) runs each substep's steering, IDM (with its neighbour
+  search), motion, lane lookup, right-of-way predictions and collisions in the compiled kernels of
+  `sim.core`, over arrays gathered from the vehicle objects: the same simulator to rounding
+  (tests/test_core.py, docs/performance.md). Route following and MOBIL stay highway-env's. The
+  collision and right-of-way checks look only at the pairs close enough to matter.
 - Route prediction never indexes a lane the next road does not have (highway-env's
   `position_heading_along_route` raises IndexError when the next road has fewer lanes).
 """
@@ -113,27 +114,31 @@ class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
         self.POLITENESS = p.politeness
         self.LANE_CHANGE_DELAY = p.lane_change_delay
 
+    def route_lanes(self) -> list[LaneIndex]:
+        """The lanes a prediction follows: the current one, then each planned road's lane of the same
+        index (at most the road's last), up to a road the network does not have."""
+        graph = self.road.network.graph
+        lanes, lane_id = [self.lane_index], self.lane_index[2]
+        for _from, _to, _id in self.route or []:
+            if (_from, _to) == self.lane_index[:2]:
+                continue
+            road = graph.get(_from, {}).get(_to)
+            if not road:
+                break
+            lanes.append((_from, _to, min(lane_id if _id is None else _id, len(road) - 1)))
+        return lanes
+
     def route_rows(self, arrays: RoadArrays) -> list[int]:
-        """The lane rows of `arrays` that `predict_trajectory_constant_speed` follows: the current
-        lane, then the planned roads' lanes of the same index (at most the road's last)."""
-        key = (self.lane_index, id(self.route), len(self.route or ()))
+        """`route_lanes` as rows of `arrays`, cached until the lane or the route changes."""
+        key = (self.lane_index, tuple(self.route or ()))
         if getattr(self, "_route_rows_key", None) != key:
-            index, graph = arrays.table.index, self.road.network.graph
-            rows, lane_id = [index[self.lane_index]], self.lane_index[2]
-            for _from, _to, _id in self.route or []:
-                if (_from, _to) == self.lane_index[:2]:
-                    continue
-                road = graph.get(_from, {}).get(_to)
-                if not road:
-                    break
-                rows.append(index[(_from, _to, min(lane_id if _id is None else _id, len(road) - 1))])
-            self._route_rows_key, self._route_rows = key, rows
+            self._route_rows_key, self._route_rows = key, [arrays.table.index[k] for k in self.route_lanes()]
         return self._route_rows
 
     def predict_trajectory_constant_speed(self, times: np.ndarray) -> tuple[list[np.ndarray], list[float]]:
         """Positions and headings along the planned route at constant speed (compiled, where the
         road runs the compiled substep: `sim.core.regulation.predict`)."""
-        arrays = self.road.compiled_arrays() if self.road else None
+        arrays = self.road.compiled_arrays() if isinstance(self.road, SpatialRoad) else None
         if arrays is not None:
             rows = self.route_rows(arrays)
             px, py, ph = predict(arrays.table.rows, np.array([0, len(rows)], dtype=np.int64),
@@ -141,16 +146,7 @@ class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
                                  np.array([[self.position[0], self.position[1], self.heading, self.speed]]),
                                  np.asarray(times, dtype=np.float64))
             return list(np.stack([px[0], py[0]], axis=1)), ph[0].tolist()
-        network = self.road.network
-        lanes = [self.lane]
-        lane_id = self.lane_index[2]
-        for _from, _to, _id in self.route or []:
-            if (_from, _to) == self.lane_index[:2]:
-                continue
-            road = network.graph.get(_from, {}).get(_to)
-            if not road:
-                break
-            lanes.append(road[min(lane_id if _id is None else _id, len(road) - 1)])
+        lanes = [self.lane] + [self.road.network.get_lane(k) for k in self.route_lanes()[1:]]
         s0 = self.lane.local_coordinates(self.position)[0]
         positions, headings = [], []
         for t in times:
@@ -195,8 +191,9 @@ class EgoVehicle(ForwardOnly, LocalLaneLookup, Vehicle):
 
 
 class SpatialRoad(Road):
-    """highway-env's Road with its quadratic searches made cheap without changing their results:
-    the neighbour search in numpy, the collision check only over pairs that can touch."""
+    """highway-env's Road whose substep runs in the compiled kernels of `sim.core` (the vehicles
+    gathered into arrays and scattered back; `compiled` False: each object steps itself), its
+    neighbour search compiled either way and its collision check only over pairs that can touch."""
 
     steps: int = 0  # simulation steps taken (RegulatedRoad counts them too); keys the position cache
     compiled: bool = True  # act and move the vehicles with the compiled substep (sim.core.substep)
