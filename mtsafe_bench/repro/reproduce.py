@@ -36,16 +36,16 @@ RAW_FOLDER = "raw"  # under a published leaderboard: the run's records its table
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
 # Fewer training seeds for some experiments at a preset: at `cpu` the two figures and Table IV take 2
-# seeds (a mean and a spread), to bring the whole reproduction towards 8 hours of 2 cores (the dry
-# run's estimate, docs/performance.md, is still above it); Tables I-III keep 3.
+# seeds (a mean and a spread), to bring the whole reproduction within 8 hours of 2 cores (the dry
+# run's estimate, docs/performance.md: ~6.3 h since generator 8); Tables I-III keep 3.
 SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2, "fewshot": 2}}
 # Evaluation episodes per task (and threshold) and seed of some experiments at a preset, in place of
 # the run preset's (the protocols' 10 where time allows). At `cpu` they are chosen from the power the dry run prints
 # (`reproduce --dry-run`, from the generator-5 records): the ablation and p_beta claims need 7 to 375
 # episodes per task to be decided at their measured effects, Tables I-II rest on 9 (3 seeds x 3).
 # Evaluation is cheap next to training, so the figures' models get 6 per seed (12 per task, from 1)
-# and Table III 2 per threshold (from 1): +2.5 h of one core, the whole reproduction ~8 h on 2
-# workers by the dry run's estimate.
+# and Table III 2 per threshold (from 1); the whole reproduction ~6.3 h on 2 workers by the dry run's
+# estimate (generator 8, the tuning step included).
 EVALUATION_EPISODES: dict[str, dict[str, int]] = {"cpu": {"tables": 3, "thresholds": 2, "ablations": 6, "p_beta": 6}}
 
 
@@ -188,10 +188,13 @@ DEFAULT_STEP_SECONDS = 0.05
 # Measured in the `cpu` run of 2026-12-15 evening (two jobs at once, one thread each, finished slots
 # dropped): a seed-0 table job's 81 evaluation episodes (curves, Tables I-II, Table III less its
 # shared threshold-25 ones) averaged 371 (CDCP), 519 (MTCDT) and 529 (MTCOptiDICE) steps, at
-# 0.014-0.021 s of one core per environment step: 7-8 s per episode. Early snapshots' short
-# episodes are in those means; a broken model's are shorter still (CMTDD 152 steps, MTCPQ 4).
+# 0.014-0.021 s of one core per environment step with the objects simulation. Early snapshots' short
+# episodes are in those means; a broken model's are shorter still (CMTDD 152 steps, MTCPQ 4). Since
+# generator 8 (compiled traffic) `benchmarks/cdcp_speed.py --preset cpu` measures CDCP's agent at
+# 3.0 ms and the environments at 2.7 ms per environment step (HardMean, 10 episodes batched, 2
+# threads): 8 ms allows for one thread per job.
 EPISODE_STEPS = 400
-EVAL_STEP_SECONDS = 0.02
+EVAL_STEP_SECONDS = 0.008
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
