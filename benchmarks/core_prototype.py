@@ -5,8 +5,8 @@
 The hot path of a simulation substep (docs/performance.md's profile): every vehicle's front and
 rear neighbour (IDM's leader search) and its IDM acceleration. Timed on scenes of MediumMean and
 HardDense after 12 policy steps of the scripted driver:
-- objects: today's code, `SpatialRoad.neighbour_vehicles` (numpy per vehicle) and
-  `IDMVehicle.acceleration` for each traffic vehicle;
+- objects: highway-env's own `Road.neighbour_vehicles` (a Python loop over the objects per vehicle)
+  and `IDMVehicle.acceleration` for each traffic vehicle;
 - numpy: all objects projected onto all lanes in one vectorised pass, then each vehicle's search
   lanes gathered (a Python loop over vehicles remains: the first accepting lane is a ragged choice);
 - numba: `mtsafe_bench.sim.core.search.neighbours` and the IDM kernel in one compiled loop.
@@ -27,16 +27,17 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from highway_env.road.road import Road
 from highway_env.vehicle.objects import Landmark
 from numba import njit
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
-from mtsafe_bench.sim.core.dynamics import idm_acceleration
 from mtsafe_bench.sim.core.lanes import (
     CIRCULAR,
     KIND,
     LENGTH,
     SIGN,
+    SPEED_LIMIT,
     VEHICLE_LENGTH,
     WIDTH,
     X0,
@@ -44,9 +45,9 @@ from mtsafe_bench.sim.core.lanes import (
     A,
     B,
     LaneTable,
-    local_coordinates,
 )
 from mtsafe_bench.sim.core.search import ON_LANE_MARGIN, SearchLanes, neighbours
+from mtsafe_bench.sim.core.substep import idm_behind
 from mtsafe_bench.sim.drivers import RuleBasedDriver
 from mtsafe_bench.sim.traffic import TrafficVehicle
 
@@ -77,8 +78,8 @@ class Arrays:
         self.lanes = np.array([self.table.index[v.lane_index] for v in road.vehicles])
         traffic = [isinstance(v, TrafficVehicle) for v in road.vehicles]
         self.traffic = np.array(traffic)
-        params = [(v.target_speed, v.lane.speed_limit, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN,
-                   v.DISTANCE_WANTED, v.TIME_WANTED) if t else (1.0, 1.0, 4.0, 3.0, -5.0, 10.0, 1.5)
+        params = [(v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
+                   v.TIME_WANTED) if t else (1.0, 4.0, 3.0, -5.0, 10.0, 1.5)
                   for v, t in zip(road.vehicles, traffic, strict=True)]
         self.params = np.array(params, dtype=np.float64)
 
@@ -87,7 +88,7 @@ def objects_path(env) -> list:
     road = env.road
     out = []
     for vehicle in road.vehicles:
-        front, rear = road.neighbour_vehicles(vehicle)
+        front, rear = Road.neighbour_vehicles(road, vehicle, vehicle.lane_index)
         if isinstance(vehicle, TrafficVehicle):
             out.append(vehicle.acceleration(vehicle, front, rear))
         out.append((front, rear))
@@ -130,7 +131,8 @@ def numpy_path(s: Arrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ego_v = np.stack([np.cos(s.heading[:n]), np.sin(s.heading[:n])], 1)
     velocity = s.speed[:, None] * np.stack([np.cos(s.heading), np.sin(s.heading)], 1)
     dv = np.where(has, np.einsum("ij,ij->i", velocity[:n] - velocity[np.maximum(front, 0)], ego_v), 0.0)
-    target, limit, delta, acc_max, acc_min, d0, tau = s.params.T
+    target, delta, acc_max, acc_min, d0, tau = s.params.T
+    limit = rows[s.lanes, SPEED_LIMIT]
     v = s.speed[:n]
     free = acc_max * (1 - np.power(np.maximum(v, 0) / np.maximum(np.clip(target, 0, limit), 1e-2), delta))
     star = d0 + v * tau + v * dv / (2 * np.sqrt(-acc_max * acc_min))
@@ -140,28 +142,18 @@ def numpy_path(s: Arrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _accelerations(rows, lanes, x, y, heading, speed, params, traffic, front):
-    n = lanes.shape[0]
-    out = np.zeros(n)
-    for i in range(n):
-        if not traffic[i]:
-            continue
-        has = front[i] >= 0
-        gap = dv = 0.0
-        if has:
-            j = front[i]
-            gap = local_coordinates(rows, lanes[i], x[j], y[j])[0] - local_coordinates(rows, lanes[i], x[i], y[i])[0]
-            c, s = np.cos(heading[i]), np.sin(heading[i])
-            dv = (speed[i] * c - speed[j] * np.cos(heading[j])) * c + (speed[i] * s - speed[j] * np.sin(heading[j])) * s
-        p = params[i]
-        out[i] = idm_acceleration(speed[i], p[0], p[1], p[2], p[3], p[4], p[5], p[6], has, gap, dv)
+def _accelerations(rows, lanes, points, heading, speed, params, traffic, front):
+    out = np.zeros(lanes.shape[0])
+    for i in range(lanes.shape[0]):
+        if traffic[i]:
+            out[i] = idm_behind(rows, lanes[i], i, front[i], points, heading, speed, params[i])
     return out
 
 
 def numba_path(s: Arrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     front, rear = neighbours(s.table.rows, s.search.start, s.search.lanes, s.search.offsets, s.lanes, s.points,
                              s.searchable)
-    return front, rear, _accelerations(s.table.rows, s.lanes, s.x, s.y, s.heading, s.speed, s.params, s.traffic,
+    return front, rear, _accelerations(s.table.rows, s.lanes, s.points, s.heading, s.speed, s.params, s.traffic,
                                        front)
 
 

@@ -11,7 +11,7 @@ from highway_env.vehicle.objects import Landmark
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
 from mtsafe_bench.sim.core.collisions import colliding
-from mtsafe_bench.sim.core.dynamics import bicycle_step, idm_acceleration
+from mtsafe_bench.sim.core.dynamics import clamp_action, idm_acceleration, integrate
 from mtsafe_bench.sim.core.lanes import (
     LaneTable,
     distance_with_heading,
@@ -107,11 +107,15 @@ def test_bicycle_step_matches_highway_env():
         vehicle.MIN_SPEED, vehicle.MAX_SPEED = 0.0, 35.0
         vehicle.crashed = trial % 7 == 0
         acceleration, steering = rng.uniform(-6, 6), rng.uniform(-np.pi / 4, np.pi / 4)
-        got = bicycle_step(*vehicle.position, vehicle.heading, vehicle.speed, acceleration, steering, vehicle.LENGTH,
-                           vehicle.crashed, vehicle.MIN_SPEED, vehicle.MAX_SPEED, 1 / 15)
+        executed = clamp_action(vehicle.speed, acceleration, steering, vehicle.crashed, vehicle.MIN_SPEED,
+                                vehicle.MAX_SPEED, 1 / 15)
+        got = integrate(*vehicle.position, vehicle.heading, vehicle.speed, *executed, vehicle.LENGTH, 1 / 15)
         vehicle.action = {"acceleration": acceleration, "steering": steering}
         vehicle.step(1 / 15)
         np.testing.assert_allclose(got, (*vehicle.position, vehicle.heading, vehicle.speed), atol=TOLERANCE)
+        # the executed action is written back, as highway-env writes it to the vehicle's action
+        np.testing.assert_allclose(executed, (vehicle.action["acceleration"], vehicle.action["steering"]),
+                                   atol=TOLERANCE)
 
 
 def test_collision_test_matches_highway_env():

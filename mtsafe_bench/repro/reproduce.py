@@ -146,17 +146,13 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
     model is already trained under `root`), evaluation episodes x steps per episode x seconds per
     environment step (docs/performance.md)."""
-    from mtsafe_bench.eval.registry import get_agent
-
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
-    entry = get_agent(job.agent)
-    config = entry.cls.resolve_config({**entry.overrides, **dict(job.config)}, run_preset.agent)
-    step_seconds = STEP_SECONDS.get(entry.cls.__name__, {}).get(run_preset.agent, DEFAULT_STEP_SECONDS)
+    plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, None if root is None else Path(root))
+    config = plan.config
+    step_seconds = STEP_SECONDS.get(plan.entry.cls.__name__, {}).get(run_preset.agent, DEFAULT_STEP_SECONDS)
     training = float(config.get("steps", 0) or 0) * step_seconds
-    if root is not None:
-        plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, Path(root))
-        if (plan.model_dir(job.seed) / "model").exists():
-            training = 0.0
+    if root is not None and (plan.model_dir(job.seed) / "model").exists():
+        training = 0.0
     distinct: set[tuple] = set()  # a protocol's results are shared, and so are one model's equal episodes
     for protocol_name, per_task in protocol_episodes(job, preset).items():  # (runner.reuse_shared_episodes)
         protocol = get_protocol(protocol_name)
@@ -165,7 +161,6 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
     episodes = len(distinct)
     points = min(run_preset.curve_points, 1 + int(config.get("steps", 0) // max(config.get("checkpoint_every", 1), 1)))
     episodes += points * 9 * run_preset.curve_episodes
-    plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset)
     seen = [t for t in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(t)]
     episodes += len(plan.tuning_grid) * len(seen) * run_preset.tuning_episodes  # the tuning step
     steps_per_episode = run_preset.max_steps or EPISODE_STEPS

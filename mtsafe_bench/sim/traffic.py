@@ -140,11 +140,7 @@ class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
         road runs the compiled substep: `sim.core.regulation.predict`)."""
         arrays = self.road.compiled_arrays() if isinstance(self.road, SpatialRoad) else None
         if arrays is not None:
-            rows = self.route_rows(arrays)
-            px, py, ph = predict(arrays.table.rows, np.array([0, len(rows)], dtype=np.int64),
-                                 np.array(rows, dtype=np.int64),
-                                 np.array([[self.position[0], self.position[1], self.heading, self.speed]]),
-                                 np.asarray(times, dtype=np.float64))
+            px, py, ph = route_predictions(arrays, [self], times)
             return list(np.stack([px[0], py[0]], axis=1)), ph[0].tolist()
         lanes = [self.lane] + [self.road.network.get_lane(k) for k in self.route_lanes()[1:]]
         s0 = self.lane.local_coordinates(self.position)[0]
@@ -169,14 +165,20 @@ def predicted_paths(vehicles: list, times: np.ndarray) -> list[tuple[np.ndarray,
     arrays = road.compiled_arrays() if isinstance(road, SpatialRoad) else None
     if arrays is None or any(type(v) is not TrafficVehicle or v.road is not road for v in vehicles):
         return [tuple(np.asarray(part) for part in v.predict_trajectory_constant_speed(times)) for v in vehicles]
+    px, py, ph = route_predictions(arrays, vehicles, times)
+    return [(np.stack([px[i], py[i]], axis=1), ph[i]) for i in range(len(vehicles))]
+
+
+def route_predictions(arrays: RoadArrays, vehicles: list, times: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(x, y, heading), each (vehicles, times), of `sim.core.regulation.predict`: a traffic vehicle
+    along its route's lanes (`route_rows`), any other (the ego) in a straight line."""
     start, lanes = [0], []
     for vehicle in vehicles:
-        lanes += vehicle.route_rows(arrays)
+        lanes += vehicle.route_rows(arrays) if type(vehicle) is TrafficVehicle else []
         start.append(len(lanes))
     state = np.array([[v.position[0], v.position[1], v.heading, v.speed] for v in vehicles], dtype=np.float64)
-    px, py, ph = predict(arrays.table.rows, np.array(start, dtype=np.int64), np.array(lanes, dtype=np.int64), state,
-                         np.asarray(times, dtype=np.float64))
-    return [(np.stack([px[i], py[i]], axis=1), ph[i]) for i in range(len(vehicles))]
+    return predict(arrays.table.rows, np.array(start, dtype=np.int64), np.array(lanes, dtype=np.int64),
+                   state.reshape(-1, 4), np.asarray(times, dtype=np.float64))
 
 
 class EgoVehicle(ForwardOnly, LocalLaneLookup, Vehicle):
@@ -419,13 +421,7 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         arrays = self.compiled_vehicles()
         if arrays is None or not pairs:
             return [self.is_conflict_possible(self.vehicles[i], self.vehicles[j]) for i, j in pairs]
-        start, lanes = [0], []
-        for vehicle in self.vehicles:  # the ego has no route rows: a straight line
-            lanes += vehicle.route_rows(arrays) if type(vehicle) is TrafficVehicle else []
-            start.append(len(lanes))
-        state = np.array([[v.position[0], v.position[1], v.heading, v.speed] for v in self.vehicles], dtype=np.float64)
-        px, py, ph = predict(arrays.table.rows, np.array(start, dtype=np.int64), np.array(lanes, dtype=np.int64),
-                             state, np.arange(0.25, 3, 0.25))
+        px, py, ph = route_predictions(arrays, self.vehicles, np.arange(0.25, 3, 0.25))
         first, second = (np.array(side, dtype=np.int64) for side in zip(*pairs, strict=True))
         return conflicts(px, py, ph, np.array([v.LENGTH for v in self.vehicles], dtype=np.float64),
                          np.array([v.WIDTH for v in self.vehicles], dtype=np.float64), first, second).tolist()

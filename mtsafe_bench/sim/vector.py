@@ -64,8 +64,7 @@ class SafeDrivingVectorEnv(VectorEnv):
         truncated = np.zeros(self.num_envs, dtype=bool)
         for i, env in enumerate(self.envs):
             if self._pending_reset[i]:
-                observation, info = env.reset()
-                info = {**info, "cost": 0.0}
+                observation, info = env.reset()  # its info's cost is 0, as the reward
             else:
                 observation, rewards[i], terminated[i], truncated[i], info = env.step(actions[i])
             observations.append(observation)

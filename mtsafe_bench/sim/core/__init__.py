@@ -1,5 +1,9 @@
-"""The array core of the simulator (issue 25, in progress): every vehicle of a scene as rows of
-arrays, stepped by numba-compiled kernels. So far: the lane table built from a layout's highway-env
-`RoadNetwork` and its projections, IDM, the kinematic bicycle, the collision test and the neighbour
-search, each checked against highway-env's own functions (tests/test_core.py). The environment
-still steps highway-env's objects (`sim.traffic`) until the scene-level core replaces them."""
+"""The array core of the simulator: lanes and vehicles as arrays, stepped by numba-compiled kernels.
+
+`lanes` (the lane table of a layout's highway-env `RoadNetwork` and its projections), `search`
+(IDM's neighbour search), `dynamics` (IDM, the action clamps, the kinematic bicycle), `substep`
+(the traffic's actions and every vehicle's motion and lane lookup), `regulation` (the right-of-way
+predictions), `collisions` (the collision test and pass), `road` (what the kernels know of a
+network). `sim.traffic` runs a substep through them over arrays gathered from highway-env's vehicle
+objects; each kernel is checked against highway-env's own function (tests/test_core.py).
+"""

@@ -1,6 +1,7 @@
 """Longitudinal and vehicle dynamics as compiled scalar kernels: highway-env's IDM
-(`IDMVehicle.acceleration`, `desired_gap`) and kinematic bicycle (`Vehicle.step`, with the
-project's no-reversing clamp of `sim.traffic.ForwardOnly`), operation for operation."""
+(`IDMVehicle.acceleration`, `desired_gap`) and kinematic bicycle (`Vehicle.step` = `clamp_action`,
+with the project's no-reversing clamp of `sim.traffic.ForwardOnly`, then `integrate`), operation
+for operation."""
 
 from __future__ import annotations
 
@@ -65,12 +66,3 @@ def integrate(x: float, y: float, heading: float, speed: float, acceleration: fl
     heading += speed * math.sin(beta) / (length / 2) * dt
     speed += acceleration * dt
     return x, y, heading, speed
-
-
-@njit(cache=True)
-def bicycle_step(x: float, y: float, heading: float, speed: float, acceleration: float, steering: float,
-                 length: float, crashed: bool, min_speed: float, max_speed: float,
-                 dt: float) -> tuple[float, float, float, float]:
-    """`Vehicle.step` without an impact: the clamped action, integrated."""
-    acceleration, steering = clamp_action(speed, acceleration, steering, crashed, min_speed, max_speed, dt)
-    return integrate(x, y, heading, speed, acceleration, steering, length, dt)

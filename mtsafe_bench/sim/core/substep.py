@@ -20,11 +20,13 @@ from numba import njit
 from mtsafe_bench.sim.core.dynamics import clamp_action, idm_acceleration, integrate, not_zero
 from mtsafe_bench.sim.core.lanes import (
     LENGTH,
+    SPEED_LIMIT,
     VEHICLE_LENGTH,
     LaneTable,
     distance_with_heading,
     heading_at,
     local_coordinates,
+    wrap_to_pi,
 )
 from mtsafe_bench.sim.core.search import neighbours_of
 
@@ -55,16 +57,16 @@ def steering_control(rows: np.ndarray, lane: int, x: float, y: float, heading: f
     future_heading = heading_at(rows, lane, s + speed * tau_pursuit)
     heading_command = math.asin(_clip(-kp_lateral * d / not_zero(speed), -1.0, 1.0))
     heading_ref = future_heading + _clip(heading_command, -math.pi / 4, math.pi / 4)
-    error = heading_ref - heading
-    heading_rate = kp_heading * (((error + math.pi) % (2 * math.pi)) - math.pi)
+    heading_rate = kp_heading * wrap_to_pi(heading_ref - heading)
     slip = math.asin(_clip(length / 2 / not_zero(speed) * heading_rate, -1.0, 1.0))
     return _clip(math.atan(2 * math.tan(slip)), -max_steering, max_steering)
 
 
 @njit(cache=True)
-def _idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndarray, headings: np.ndarray,
+def idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndarray, headings: np.ndarray,
                 speeds: np.ndarray, p: np.ndarray) -> float:
-    """IDM of object i behind `front` (-1: none); the gap is measured along i's current lane `lane`."""
+    """IDM of object i behind `front` (-1: none); the gap is measured along i's current lane `lane`;
+    `p`: target speed, delta, comfortable acceleration and braking, distance and time wanted."""
     gap = dv = 0.0
     if front >= 0:
         gap = (local_coordinates(rows, lane, points[front, 0], points[front, 1])[0]
@@ -72,7 +74,8 @@ def _idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndar
         c, s = math.cos(headings[i]), math.sin(headings[i])
         dv = ((speeds[i] * c - speeds[front] * math.cos(headings[front])) * c
               + (speeds[i] * s - speeds[front] * math.sin(headings[front])) * s)
-    return idm_acceleration(speeds[i], p[0], rows[lane, 9], p[1], p[2], p[3], p[4], p[5], front >= 0, gap, dv)
+    return idm_acceleration(speeds[i], p[0], rows[lane, SPEED_LIMIT], p[1], p[2], p[3], p[4], p[5], front >= 0, gap,
+                            dv)
 
 
 @njit(cache=True)
@@ -108,10 +111,10 @@ def traffic_actions(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offs
                                  p[KP_LATERAL], p[KP_HEADING], p[MAX_STEERING])
         steering[n] = _clip(steer, -p[MAX_STEERING], p[MAX_STEERING])
         front = neighbours_of(rows, start, lanes, offsets, lane[n], x, y, i, points, searchable)[0]
-        a = _idm_behind(rows, lane[n], i, front, points, headings, speeds, p[:6])
+        a = idm_behind(rows, lane[n], i, front, points, headings, speeds, p[:6])
         if target[n] != lane[n]:
             front = neighbours_of(rows, start, lanes, offsets, target[n], x, y, i, points, searchable)[0]
-            a = min(a, _idm_behind(rows, lane[n], i, front, points, headings, speeds, p[:6]))
+            a = min(a, idm_behind(rows, lane[n], i, front, points, headings, speeds, p[:6]))
         acceleration[n] = _clip(a, -p[ACC_MAX], p[ACC_MAX])
     return steering, acceleration
 
