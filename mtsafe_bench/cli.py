@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from mtsafe_bench.common.files import atomic_write_text
+from mtsafe_bench.common.files import atomic_write_text, writable_folder
 from mtsafe_bench.common.parallel import default_workers
 from mtsafe_bench.eval.agent import AgentError
 from mtsafe_bench.sim.tasks import SPLITS, TASKS, UnknownTaskError, get_split, get_task
@@ -40,6 +40,7 @@ def _drive_command(args: argparse.Namespace) -> int:
     from mtsafe_bench.sim.drivers import PRESETS, drive_episodes
 
     tasks = _resolve_tasks(args.tasks)
+    writable_folder(args.out, "--out")
     drivers = list(PRESETS) if args.driver == "both" else [args.driver]
     jobs = [(t, d, args.seed + e) for t in tasks for d in drivers for e in range(args.episodes)]
     frame = pd.DataFrame(drive_episodes(jobs, workers=args.workers))
@@ -51,12 +52,30 @@ def _drive_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _data_folder() -> Path:
+    """The dataset cache, checked writable before any episode is collected."""
+    from mtsafe_bench.datasets.store import data_dir
+
+    return writable_folder(data_dir(), "data folder (MTSAFE_DATA_DIR)")
+
+
+def _dataset_request(args: argparse.Namespace) -> list[str]:
+    """The tasks of a `datasets` command, with its preset and the data folder checked first."""
+    from mtsafe_bench.datasets import resolve_preset
+
+    tasks = _resolve_tasks(args.tasks)
+    resolve_preset(args.preset)
+    _data_folder()
+    return tasks
+
+
 def _datasets_build(args: argparse.Namespace) -> int:
     from mtsafe_bench.datasets import build
     from mtsafe_bench.datasets.cards import statistics
     from mtsafe_bench.datasets.store import data_dir
 
-    datasets = build(_resolve_tasks(args.tasks), args.preset, seed=args.seed, workers=args.workers, force=args.force)
+    tasks = _dataset_request(args)
+    datasets = build(tasks, args.preset, seed=args.seed, workers=args.workers, force=args.force)
     print(statistics(datasets).round(2).to_string(index=False))
     print(f"\ncached in {data_dir()}")
     return 0
@@ -66,10 +85,11 @@ def _datasets_describe(args: argparse.Namespace) -> int:
     from mtsafe_bench.datasets import build
     from mtsafe_bench.datasets.cards import radar_figure, scatter_figure, statistics
 
-    datasets = build(_resolve_tasks(args.tasks), args.preset, seed=args.seed, workers=args.workers)
+    tasks = _dataset_request(args)
+    out, tag = writable_folder(args.out, "--out"), f"{args.preset}-s{args.seed}"
+    datasets = build(tasks, args.preset, seed=args.seed, workers=args.workers)
     table = statistics(datasets)
     print(table.round(2).to_string(index=False))
-    out, tag = Path(args.out), f"{args.preset}-s{args.seed}"
     csv = atomic_write_text(out / f"dataset_cards_{tag}.csv", table.to_csv(index=False))
     print(f"\ntable written to {csv}")
     for path in (scatter_figure(datasets, out / "figures" / f"dataset_scatter_{tag}.png"),
@@ -82,7 +102,7 @@ def _datasets_export(args: argparse.Namespace) -> int:
     from mtsafe_bench.datasets import build
     from mtsafe_bench.datasets.minari_export import export_minari
 
-    datasets = build(_resolve_tasks(args.tasks), args.preset, seed=args.seed, workers=args.workers)
+    datasets = build(_dataset_request(args), args.preset, seed=args.seed, workers=args.workers)
     for task, dataset in datasets.items():
         print(f"{task}: exported as Minari dataset {export_minari(dataset, args.preset, args.seed)}")
     return 0
@@ -138,14 +158,24 @@ def _parse_config(items: list[str], path: str | None) -> dict:
 
 
 def _run_command(args: argparse.Namespace) -> int:
+    from mtsafe_bench.eval.protocols import get_protocol, get_run_preset
+    from mtsafe_bench.eval.registry import get_agent
+
+    get_protocol(args.protocol), get_run_preset(args.preset)  # the names first, before the heavy imports
+    for agent in args.agent:
+        get_agent(agent)
     from mtsafe_bench.eval.results import read_results
-    from mtsafe_bench.eval.runner import run
+    from mtsafe_bench.eval.runner import plan_run, run
     from mtsafe_bench.report.aggregate import results_frame
     from mtsafe_bench.report.leaderboard import build_leaderboard, tables
 
     config = _parse_config(args.config, args.config_file)
-    root = Path(args.out) if args.out else None
     tasks = _resolve_tasks(args.tasks) if args.tasks else None
+    for agent in args.agent:  # every name, key and value, before any work
+        root = plan_run(agent, args.protocol, args.preset, config, Path(args.out) if args.out else None, tasks).root
+    _positive(args, "seeds", "episodes", "workers")
+    root = writable_folder(root, "--out")
+    _data_folder()
     seeds = range(args.seeds) if args.seeds else None
     plans = [run(agent, args.protocol, args.preset, config, root=root, workers=args.workers, tasks=tasks,
                  episodes=args.episodes, seeds=seeds, select=args.select, tune=args.tune)
@@ -166,7 +196,13 @@ def _reproduce_command(args: argparse.Namespace) -> int:
     experiments = args.only.split(",") if args.only else None
     agents = args.agents.split(",") if args.agents else None
     jobs = plan_jobs(args.preset, experiments, agents, args.seeds)
+    _positive(args, "seeds", "workers")
     root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
+    if not args.dry_run:
+        root = writable_folder(root, "--out")
+        writable_folder(args.leaderboard or root / "leaderboard", "--leaderboard")
+        if not args.tables_only:
+            _data_folder()
     if args.dry_run:
         from mtsafe_bench.eval.results import read_results
         from mtsafe_bench.repro.reproduce import JOB_LOG, finished_jobs
@@ -200,9 +236,20 @@ def _reproduce_command(args: argparse.Namespace) -> int:
 def _leaderboard_command(args: argparse.Namespace) -> int:
     from mtsafe_bench.report.leaderboard import build_leaderboard
 
+    if not Path(args.results).exists():
+        raise ValueError(f"--results {args.results!r} does not exist (a results folder or .jsonl file)")
+    writable_folder(args.out, "--out")
     for path in build_leaderboard(Path(args.results), Path(args.out), figures=not args.no_figures):
         print(f"written {path}")
     return 0
+
+
+def _positive(args: argparse.Namespace, *names: str) -> None:
+    """Counts given on the command line are at least 1."""
+    for name in names:
+        value = getattr(args, name, None)
+        if value is not None and value < 1:
+            raise ValueError(f"--{name} must be at least 1, got {value}")
 
 
 def _add_dataset_arguments(p: argparse.ArgumentParser) -> None:
@@ -288,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (UnknownTaskError, AgentError, ValueError) as error:
+    except (UnknownTaskError, AgentError, ValueError, OSError) as error:
         print(f"mtsafe-bench: error: {error}", file=sys.stderr)
         return 2
 

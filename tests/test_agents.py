@@ -3,7 +3,7 @@ and the bc-safe reference agent."""
 
 import subprocess
 import sys
-import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -167,63 +167,35 @@ def test_interrupted_fit_resumes_to_the_same_model(name, module, agent_data, tmp
     assert straight.history == resumed.history
 
 
-EXTERNAL_PACKAGE = '''
-import numpy as np
-from mtsafe_bench.eval.agent import Agent
-
-class SteadyAgent(Agent):
-    """Full throttle straight ahead, from a package outside this repository."""
-
-    def reset(self, contexts):
-        self.n = len(contexts)
-
-    def act(self, observations):
-        return np.tile([self.config.get("throttle", 0.3), 0.0], (len(observations), 1))
-
-    def save(self, path):
-        open(path, "w").write("steady")
-
-    @classmethod
-    def load(cls, path):
-        return cls()
-'''
+EXAMPLE_PACKAGE = Path(__file__).resolve().parent.parent / "examples" / "ridge_agent"
 
 
 @pytest.fixture
 def external_package(tmp_path, monkeypatch):
-    """A throwaway package declaring an agent in the `mtsafe_bench.agents` entry-point group,
-    really installed (pip, into a private folder put on the path)."""
-    source = tmp_path / "src"
-    (source / "steady_agent_pkg").mkdir(parents=True)
-    (source / "steady_agent_pkg" / "__init__.py").write_text(EXTERNAL_PACKAGE)
-    (source / "pyproject.toml").write_text(textwrap.dedent('''
-        [build-system]
-        requires = ["setuptools>=68"]
-        build-backend = "setuptools.build_meta"
-        [project]
-        name = "steady-agent-pkg"
-        version = "0.0.1"
-        [project.entry-points."mtsafe_bench.agents"]
-        steady = "steady_agent_pkg:SteadyAgent"
-    '''))
+    """The documented example agent package (docs/agents.md), really installed: pip, with its entry
+    point, into a private folder put on the path."""
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
-                    "--target", str(target), str(source)], check=True)
+                    "--target", str(target), str(EXAMPLE_PACKAGE)], check=True)
     monkeypatch.syspath_prepend(str(target))
     monkeypatch.setattr(registry, "_discovered", False)
     monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
     return target
 
 
-def test_entry_point_agent_is_listed_and_evaluated(external_package, agent_data, tmp_path, capsys):
+def test_the_example_package_agent_is_listed_trained_and_evaluated(external_package, agent_data, tmp_path, capsys):
     assert main(["agents"]) == 0
-    assert "steady" in capsys.readouterr().out
-    plan = run("steady", "standard", "tiny", root=tmp_path / "runs", workers=1, tasks=["EasySparse"])
+    assert "ridge-bc" in capsys.readouterr().out
+    assert main(["run", "--agent", "ridge-bc", "--preset", "tiny", "--tasks", "EasySparse", "--config", "ridge=0.5",
+                 "--workers", "1", "--out", str(tmp_path / "runs")]) == 0
     from mtsafe_bench.eval.results import read_results
 
-    records = read_results(plan.results_path)
-    assert len(records) == 2 and {r["agent"] for r in records} == {"steady"}
+    records = read_results(tmp_path / "runs" / "results")
+    assert len(records) == 2 and {r["agent"] for r in records} == {"ridge-bc[ridge=0.5]"}
     assert all(r["length"] > 0 and np.isfinite(r["reward"]) for r in records)
+    model = next((tmp_path / "runs" / "models").rglob("model"))
+    agent = registry.get_agent("ridge-bc").cls.load(model)
+    assert agent.config["ridge"] == 0.5 and agent.weights.shape[1] == 2
 
 
 def test_module_class_agents_run_without_registration(agent_data, tmp_path):

@@ -63,7 +63,7 @@ def _forbid_collection(monkeypatch):
     def fail(*args, **kwargs):
         raise AssertionError("collected although the cache was valid")
 
-    monkeypatch.setattr(datasets, "run_jobs", fail)
+    monkeypatch.setattr(datasets.resume, "run_jobs", fail)
 
 
 def test_cache_is_reused_and_corruption_or_a_changed_config_rebuilds(data_dir, monkeypatch):
@@ -90,7 +90,7 @@ def test_cache_is_reused_and_corruption_or_a_changed_config_rebuilds(data_dir, m
     record = path.with_suffix(".json").read_text().replace(first.record["config_hash"], "0" * 16)
     path.with_suffix(".json").write_text(record)
     calls = []
-    monkeypatch.setattr(datasets, "run_jobs", lambda jobs, **kw: calls.append(len(jobs)) or [
+    monkeypatch.setattr(datasets.resume, "run_jobs", lambda jobs, **kw: calls.append(len(jobs)) or [
         datasets.collection.run_job(j) for j in jobs])
     build(["EasyMean"], SMALL, workers=1)
     assert calls

@@ -39,7 +39,6 @@ def test_protocols_are_the_papers(capsys):
 
 
 class Constant(Agent):
-    needs_training = False
 
     def reset(self, contexts):
         self.contexts = list(contexts)
@@ -82,7 +81,6 @@ class PerSlotNoise(Agent):
     """Acts from its slots' own state (the task's index, a generator seeded by the slot's seed), as
     the real agents do, so a slot's actions must not depend on its batch-mates."""
 
-    needs_training = False
     SLOT_STATE = ("bias", "rngs")
 
     def reset(self, contexts):

@@ -29,3 +29,19 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> Path:
 
 def atomic_write_text(path: Path, text: str) -> Path:
     return atomic_write(path, lambda handle: handle.write(text.encode()))
+
+
+def writable_folder(path: Path | str, what: str) -> Path:
+    """`path` as a folder this process can write (made if missing), or a one-line `ValueError`
+    naming `what` it is for: checked before any work, so a bad path costs no collected episode."""
+    path = Path(path).expanduser()
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what} {str(path)!r} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-check-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as error:
+        raise ValueError(f"{what} {str(path)!r} cannot be written: {error.strerror or error}") from None
+    return path

@@ -12,14 +12,15 @@ agents draw contextual prompts and the few-shot protocol draws its k demonstrati
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from mtsafe_bench.common.parallel import default_workers
-from mtsafe_bench.datasets import store
-from mtsafe_bench.datasets.collection import EXPERT, EXPERT_POLICY, TRAINING, EpisodeJob, run_jobs, stack_episodes
+from mtsafe_bench.datasets import resume, store
+from mtsafe_bench.datasets.collection import EXPERT, EXPERT_POLICY, TRAINING, EpisodeJob, stack_episodes
 from mtsafe_bench.datasets.sweep import (
     NEVER_YIELD_ABOVE,
     SWEEP_BLOCK,
@@ -179,15 +180,32 @@ def _expert_pool(episodes: list[dict[str, np.ndarray]], task: str) -> dict[str, 
     return stack_episodes(safe) if safe else None
 
 
-def _cached(task: str, kind: str, preset: str | Preset, seed: int) -> tuple[dict[str, np.ndarray], dict] | None:
-    """The valid cache entry of a task's training data or expert pool, or None."""
+def _cached(task: str, kind: str, preset: str | Preset, seed: int, say: bool = False
+            ) -> tuple[dict[str, np.ndarray], dict] | None:
+    """The valid cache entry of a task's training data or expert pool, or None; with `say`, a
+    line naming the file and why it is (re)built."""
     config = _config(task, kind, resolve_preset(preset), seed)
-    return store.load(_path(task, kind, _preset_name(preset), seed), store.config_hash(config))
+    path = _path(task, kind, _preset_name(preset), seed)
+    found, reason = store.inspect(path, store.config_hash(config))
+    if found is None and say:
+        from tqdm import tqdm
+
+        tqdm.write(f"dataset {path.name}: {'collecting' if reason == 'missing' else 'rebuilding'} ({reason})",
+                   file=sys.stderr)
+    return found
+
+
+def _partial_folder(task: str, kind: str, preset: str | Preset, seed: int) -> Path:
+    """Where the finished episodes of a dataset being collected wait (`datasets.resume`)."""
+    config = _config(task, kind, resolve_preset(preset), seed)
+    path = _path(task, kind, _preset_name(preset), seed)
+    return store.data_dir() / "partial" / f"{path.stem}-{store.config_hash(config)}"
 
 
 def _store_collected(task: str, kind: str, preset: str | Preset, seed: int,
                      episodes: list[dict[str, np.ndarray]]) -> tuple[dict[str, np.ndarray], dict]:
-    """Stack freshly collected episodes (keeping only the safe ones for an expert pool) and cache them."""
+    """Stack freshly collected episodes (keeping only the safe ones for an expert pool), cache them
+    and drop their stored episodes."""
     arrays = stack_episodes(episodes) if kind == "training" else _expert_pool(episodes, task)
     if arrays is None:
         raise RuntimeError(f"{task}: none of the {len(episodes)} expert candidates was safe; "
@@ -197,7 +215,28 @@ def _store_collected(task: str, kind: str, preset: str | Preset, seed: int,
     record = {**config, "config_hash": store.config_hash(config), "episodes": len(trajectories),
               "transitions": int(len(arrays["rewards"])), "normalization": _normalization(trajectories),
               "cost_components": list(COST_COMPONENTS)}
-    return arrays, store.save(_path(task, kind, _preset_name(preset), seed), arrays, record)
+    saved = store.save(_path(task, kind, _preset_name(preset), seed), arrays, record)
+    resume.discard(_partial_folder(task, kind, preset, seed))
+    return arrays, saved
+
+
+def _collect(wanted: list[tuple[str, str]], preset: str | Preset, seed: int, workers: int,
+             desc: str) -> dict[tuple[str, str], tuple[dict[str, np.ndarray], dict]]:
+    """Collect and store the (task, kind) datasets `wanted`, all their episodes in one pool; the
+    episodes are stored as they finish, so a killed collection resumes where it stopped."""
+    spec = resolve_preset(preset)
+    jobs, folders = [], []
+    for task, kind in wanted:
+        purpose, count = (TRAINING, spec.episodes) if kind == "training" else (EXPERT, spec.expert_episodes)
+        jobs += [EpisodeJob(task, purpose, i, seed, spec.max_steps) for i in range(count)]
+        folders += [_partial_folder(task, kind, preset, seed)] * count
+    results = resume.collect(jobs, folders, workers, desc)
+    out = {}
+    for task, kind in wanted:
+        purpose = TRAINING if kind == "training" else EXPERT
+        episodes = [r for j, r in zip(jobs, results, strict=True) if j.task == task and j.purpose == purpose]
+        out[(task, kind)] = _store_collected(task, kind, preset, seed, episodes)
+    return out
 
 
 def build(
@@ -213,25 +252,19 @@ def build(
     """
     names = list(SPLITS[tasks]) if isinstance(tasks, str) and tasks in SPLITS else [
         get_task(t).name for t in ([tasks] if isinstance(tasks, str) else tasks)]
-    spec, name = resolve_preset(preset), _preset_name(preset)
-    workers = workers or default_workers()
+    resolve_preset(preset)
     wanted = [(t, kind) for t in names for kind in ("training", "experts")]
-    cached, jobs = {}, []
+    cached = {}
     for task, kind in wanted:
-        found = None if force else _cached(task, kind, preset, seed)
+        found = None if force else _cached(task, kind, preset, seed, say=True)
         if found is not None:
             cached[(task, kind)] = found
-            continue
-        purpose, count = (TRAINING, spec.episodes) if kind == "training" else (EXPERT, spec.expert_episodes)
-        jobs += [EpisodeJob(task, purpose, i, seed, spec.max_steps) for i in range(count)]
-    if jobs:
-        results = run_jobs(jobs, workers=workers, desc=f"collecting {name}")
-        for task, kind in wanted:
-            if (task, kind) in cached:
-                continue
-            purpose = TRAINING if kind == "training" else EXPERT
-            episodes = [r for j, r in zip(jobs, results, strict=True) if j.task == task and j.purpose == purpose]
-            cached[(task, kind)] = _store_collected(task, kind, preset, seed, episodes)
+    missing = [w for w in wanted if w not in cached]
+    if missing:
+        if force:
+            for task, kind in missing:
+                resume.discard(_partial_folder(task, kind, preset, seed))
+        cached |= _collect(missing, preset, seed, workers or default_workers(), f"collecting {_preset_name(preset)}")
     return {t: TaskDataset(t, *cached[(t, "training")]) for t in names}
 
 
@@ -244,12 +277,11 @@ def load_dataset(task: str, preset: str | Preset = "quick", seed: int = 0, worke
 def load_experts(task: str, preset: str | Preset = "quick", seed: int = 0, k: int | None = None,
                  workers: int | None = None) -> list[Trajectory]:
     """The task's expert pool (best first), optionally only its k best; never its training data."""
-    name, spec = get_task(task).name, resolve_preset(preset)
-    found = _cached(name, "experts", preset, seed)
+    name = get_task(task).name
+    found = _cached(name, "experts", preset, seed, say=True)
     if found is None:
-        jobs = [EpisodeJob(name, EXPERT, i, seed, spec.max_steps) for i in range(spec.expert_episodes)]
-        episodes = run_jobs(jobs, workers=workers or default_workers(), desc=f"experts {name}")
-        found = _store_collected(name, "experts", preset, seed, episodes)
+        found = _collect([(name, "experts")], preset, seed, workers or default_workers(), f"experts {name}")[
+            (name, "experts")]
     pool = split_trajectories(found[0])
     return pool if k is None else pool[:k]
 

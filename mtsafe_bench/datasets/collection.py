@@ -7,6 +7,7 @@ processes or on the order in which they finish.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -87,13 +88,16 @@ def expected_length(job: EpisodeJob) -> float:
     return scenario / max(job.policy().speed_factor, 0.1)
 
 
-def run_jobs(jobs: list[EpisodeJob], workers: int = 1, desc: str = "collecting") -> list[dict[str, np.ndarray]]:
-    """Run episode jobs in `workers` processes with a progress bar; results in job order.
+def run_jobs(jobs: list[EpisodeJob], workers: int = 1, desc: str = "collecting",
+             on_result: Callable[[int, dict[str, np.ndarray]], None] | None = None) -> list[dict[str, np.ndarray]]:
+    """Run episode jobs in `workers` processes with a progress bar; results in job order, each
+    also handed to `on_result(index, episode)` as soon as it is done.
 
     With several workers the longest-looking jobs start first, so no worker is left with a long
     episode at the end while the others idle."""
     order = sorted(range(len(jobs)), key=lambda i: -expected_length(jobs[i]))
-    return parallel_map(run_job, jobs, workers=workers, desc=desc, unit="episode", start_order=order)
+    return parallel_map(run_job, jobs, workers=workers, desc=desc, unit="episode", start_order=order,
+                        on_result=on_result, note=lambda job: job.task)
 
 
 def stack_episodes(episodes: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

@@ -49,17 +49,25 @@ def save(path: Path, arrays: dict[str, np.ndarray], record: dict) -> dict:
     return record
 
 
-def load(path: Path, expected_hash: str) -> tuple[dict[str, np.ndarray], dict] | None:
-    """The cached arrays and record, or None if the file is missing, stale or damaged."""
+def inspect(path: Path, expected_hash: str) -> tuple[tuple[dict[str, np.ndarray], dict] | None, str]:
+    """The cached arrays and record (or None), and why not: "missing", "configuration changed",
+    "unreadable" or "checksum mismatch" ("valid" when they load)."""
     meta = path.with_suffix(".json")
+    if not meta.exists() and not path.exists():
+        return None, "missing"
     try:
         record = json.loads(meta.read_text())
         if record.get("config_hash") != expected_hash:
-            return None
+            return None, "configuration changed"
         with np.load(path, allow_pickle=False) as archive:
             arrays = {name: archive[name] for name in archive.files}
     except Exception:  # noqa: BLE001 - a damaged file can fail in many ways (zip, npy header, JSON): rebuild it
-        return None
+        return None, "unreadable"
     if checksum(arrays) != record.get("checksum"):
-        return None
-    return arrays, record
+        return None, "checksum mismatch"
+    return (arrays, record), "valid"
+
+
+def load(path: Path, expected_hash: str) -> tuple[dict[str, np.ndarray], dict] | None:
+    """The cached arrays and record, or None if the file is missing, stale or damaged."""
+    return inspect(path, expected_hash)[0]

@@ -5,12 +5,17 @@ import registers its agents with `@register_agent`.
 
 A name may also stand for a configuration of another agent (`cdcp-nocost` is CDCP without its cost
 condition): `register_agent("name", overrides={...})` on the same class.
+
+A package may declare which of its modules registers which name (`declare_agents`) instead of
+importing them all: a module (with torch, diffusers, ...) is then imported only when one of its
+agents is used, so that a run of one agent, and an unknown name's error, do not wait for the others.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +48,7 @@ class AgentEntry:
 
 
 _REGISTRY: dict[str, AgentEntry] = {}
+_DECLARED: dict[str, str] = {}  # agent name: the module whose import registers it (`declare_agents`)
 _discovered = False
 
 
@@ -72,11 +78,38 @@ def _discover() -> None:
     for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
         try:
             loaded = point.load()
-        except Exception as error:  # a broken plug-in must not hide the others
-            raise AgentError(f"agent {point.name!r} from entry point {point.value!r} failed to import: "
-                             f"{type(error).__name__}: {error}") from error
+        except Exception as error:  # a broken plug-in must not hide the others: said once, then skipped
+            warnings.warn(f"skipping agent plug-in {point.name!r} (entry point {point.value!r}): it failed to "
+                          f"import: {type(error).__name__}: {error}", stacklevel=2)
+            continue
         if isinstance(loaded, type) and point.name not in _REGISTRY:
             register_agent(point.name, origin=point.dist.name if point.dist else point.value)(loaded)
+
+
+def declare_agents(modules: dict[str, str]) -> None:
+    """For a package's entry-point module: `{agent name: module that registers it}`, imported on
+    first use of one of its names instead of at discovery."""
+    _DECLARED.update(modules)
+
+
+def _resolve(name: str) -> AgentEntry | None:
+    """The entry of a registered or declared name (importing its module), or None if unknown."""
+    if name not in _REGISTRY and name in _DECLARED:
+        module = _DECLARED[name]
+        try:
+            importlib.import_module(module)
+        except Exception as error:
+            raise AgentError(f"agent {name!r}: its module {module!r} failed to import: "
+                             f"{type(error).__name__}: {error}") from error
+        if name not in _REGISTRY:
+            raise AgentError(f"agent {name!r}: module {module!r} was declared to register it but does not")
+    return _REGISTRY.get(name)
+
+
+def agent_names() -> list[str]:
+    """Every registered or declared agent name, without importing any agent's module."""
+    _discover()
+    return sorted(set(_REGISTRY) | set(_DECLARED))
 
 
 def agent_identity(cls: type[Agent]) -> str:
@@ -90,7 +123,13 @@ def agent_identity(cls: type[Agent]) -> str:
 
 
 def available_agents() -> dict[str, AgentEntry]:
-    _discover()
+    """Every agent, each declared module imported (a listing needs every class); one that fails
+    to import is skipped with a warning, as a broken plug-in is."""
+    for name in agent_names():
+        try:
+            _resolve(name)
+        except AgentError as error:
+            warnings.warn(f"skipping {error}", stacklevel=2)
     return dict(sorted(_REGISTRY.items()))
 
 
@@ -105,7 +144,8 @@ def get_agent(name: str) -> AgentEntry:
         if not (isinstance(cls, type) and issubclass(cls, Agent)):
             raise AgentError(f"agent {name!r} is not a subclass of mtsafe_bench.eval.agent.Agent")
         return AgentEntry(name, cls, origin=module_name)
-    agents = available_agents()
-    if name not in agents:
-        raise AgentError(f"unknown agent {name!r}; registered: {', '.join(agents)} (or pass module:Class)")
-    return agents[name]
+    _discover()
+    entry = _resolve(name)
+    if entry is None:
+        raise AgentError(f"unknown agent {name!r}; registered: {', '.join(agent_names())} (or pass module:Class)")
+    return entry

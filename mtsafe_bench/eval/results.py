@@ -2,7 +2,8 @@
 
 Each line goes out in a single `write` on a file opened for appending, then `fsync`: a crash can
 at worst leave a torn last line, which `read_results` skips (with a warning) and the resumed run
-recomputes. Nothing finished is ever rewritten.
+recomputes. Nothing finished is ever rewritten, and no episode is written twice (`append_result`'s
+`key`).
 """
 
 from __future__ import annotations
@@ -12,9 +13,14 @@ import json
 import os
 import subprocess
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
+
+try:
+    import fcntl
+except ImportError:  # not on Windows: writers there are not locked against each other
+    fcntl = None
 
 EPISODE_KEY = ("task", "threshold", "seed", "episode")
 
@@ -35,20 +41,59 @@ def code_version() -> str:
     return f"{__version__}+{commit}{'.dirty' if dirty else ''}"
 
 
-def append_result(path: Path, record: dict[str, Any]) -> None:
+def append_result(path: Path, record: dict[str, Any], key: Sequence[str] | None = None) -> bool:
     """Append one finished episode, durably. After a torn last line (a killed writer) the record
-    starts on a fresh line, so the torn one costs only itself."""
+    starts on a fresh line, so the torn one costs only itself.
+
+    With `key` (the fields that name one episode in this file), the record is written only if the
+    file holds no record with the same values, checked under an exclusive lock on the file: a
+    results file never holds two lines for one episode, whoever writes it. Returns whether it wrote."""
     path.parent.mkdir(parents=True, exist_ok=True)
     line = (json.dumps(record, sort_keys=True) + "\n").encode()
     fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
     try:
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX)  # released when the file is closed
+        if key is not None and record_key(record, key) in _keys_in(fd, path, tuple(key)):
+            return False
         size = os.fstat(fd).st_size
         if size and os.pread(fd, 1, size - 1) != b"\n":
             line = b"\n" + line
         os.write(fd, line)
         os.fsync(fd)
+        if key is not None:
+            _keys_in(fd, path, tuple(key))  # this record's key joins the set
+        return True
     finally:
         os.close(fd)
+
+
+def record_key(record: dict[str, Any], fields: Sequence[str]) -> tuple:
+    """The values of `fields` in a record, comparable across writers (a threshold 25 is 25.0)."""
+    values = (record.get(f) for f in fields)
+    return tuple(json.dumps(float(v) if f == "threshold" and v is not None else v, sort_keys=True)
+                 for f, v in zip(fields, values, strict=True))
+
+
+_SEEN: dict[tuple[str, tuple[str, ...]], tuple[int, int, set[tuple]]] = {}  # (path, fields): (inode, offset, keys)
+
+
+def _keys_in(fd: int, path: Path, fields: tuple[str, ...]) -> set[tuple]:
+    """The keys of the records in the open file `fd`, read incrementally: only the bytes written
+    since the last call (by any process) are parsed. A torn last line is read again next time."""
+    inode = os.fstat(fd).st_ino
+    inode_seen, offset, keys = _SEEN.get((str(path), fields), (inode, 0, set()))
+    if inode_seen != inode or offset > os.fstat(fd).st_size:  # replaced or truncated: start over
+        offset, keys = 0, set()
+    tail = os.pread(fd, os.fstat(fd).st_size - offset, offset)
+    complete = tail[:tail.rfind(b"\n") + 1]
+    for raw in complete.splitlines():
+        try:
+            keys.add(record_key(json.loads(raw), fields))
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue  # a torn or corrupt line names no episode
+    _SEEN[(str(path), fields)] = (inode, offset + len(complete), keys)
+    return keys
 
 
 def read_results(paths: Path | Iterable[Path]) -> list[dict[str, Any]]:

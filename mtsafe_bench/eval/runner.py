@@ -17,13 +17,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mtsafe_bench.common.parallel import default_workers, parallel_map
+from mtsafe_bench.common.parallel import default_workers, parallel_map, report_progress
 from mtsafe_bench.datasets import GENERATOR_VERSION, build, load_experts, store
 from mtsafe_bench.datasets.collection import SCENE_LENGTH
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.protocols import PROTOCOLS, Protocol, RunPreset, get_protocol, get_run_preset
 from mtsafe_bench.eval.registry import AgentEntry, agent_identity, get_agent
-from mtsafe_bench.eval.results import append_result, code_version, finished_episodes
+from mtsafe_bench.eval.results import EPISODE_KEY, append_result, code_version, finished_episodes
 from mtsafe_bench.sim.tasks import get_task
 
 DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the agents
@@ -214,7 +214,6 @@ class EvalJob:
     snapshot: Path | None = None  # weights to evaluate instead of the final ones
     train_step: int | None = None  # set for evaluations during training (written to the curves file)
     snapshot_step: int | None = None  # with selection: the training step of the reported weights
-    progress: bool = False  # a per-episode progress bar (when the batch runs in the main process)
     setting: tuple[tuple[str, Any], ...] = ()  # evaluation-only settings over the plan's (tuned or a candidate)
     tuning: bool = False  # the episodes of a tuning candidate (`setting`), written to the tuning records
 
@@ -222,24 +221,25 @@ class EvalJob:
     def episodes(self) -> int:
         return sum(len(part.slots) for part in self.parts)
 
-    def destination(self) -> tuple[Path, str, dict[str, Any]]:
-        """Where the batch's records go, the `config_hash` they carry and the fields of its kind."""
+    def destination(self) -> tuple[Path, str, dict[str, Any], tuple[str, ...]]:
+        """Where the batch's records go, the `config_hash` they carry, the fields of its kind and
+        the fields that name one episode in that file."""
         plan = self.plan
         if self.tuning:
-            return plan.tuning_path, plan.tuning_hash, {"setting": dict(self.setting),
-                                                        "snapshot_step": self.snapshot_step}
+            return (plan.tuning_path, plan.tuning_hash, {"setting": dict(self.setting),
+                                                         "snapshot_step": self.snapshot_step},
+                    (*EPISODE_KEY, "setting", "snapshot_step"))
         if self.train_step is not None:
-            return plan.curves_path, plan.curves_hash, {"train_step": self.train_step}
+            return plan.curves_path, plan.curves_hash, {"train_step": self.train_step}, (*EPISODE_KEY, "train_step")
         fields: dict[str, Any] = {} if self.snapshot_step is None else {"snapshot_step": self.snapshot_step}
         if plan.tune and plan.tuning_grid:
             fields["tuned"] = dict(self.setting)
-        return plan.results_path, plan.config_hash, fields
+        return plan.results_path, plan.config_hash, fields, EPISODE_KEY
 
 
 def _evaluate_job(job: EvalJob) -> int:
-    """Evaluate one batch (runs in a worker process, or in the main one with `workers` 1)."""
-    from tqdm import tqdm
-
+    """Evaluate one batch (runs in a worker process, or in the main one with `workers` 1); each
+    finished episode is written, then counted on the progress bar."""
     from mtsafe_bench.eval.evaluation import evaluate_batch
 
     if job.threads:
@@ -257,7 +257,7 @@ def _evaluate_job(job: EvalJob) -> int:
     agent.config.update(dict(job.setting))
     plan, version = job.plan, code_version()  # once per batch: it asks git
     bases = {}
-    path, config_hash, fields = job.destination()
+    path, config_hash, fields, key = job.destination()
     for part in job.parts:
         task, refs = part.context.task, part.normalization
         bases[task] = {"agent": plan.label, "config_hash": config_hash, "protocol": plan.protocol.name,
@@ -265,18 +265,13 @@ def _evaluate_job(job: EvalJob) -> int:
                        "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
                        "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": version,
                        **fields}
-    bar = tqdm(total=job.episodes, desc=f"episodes of {plan.entry.name} s{job.seed}", unit="episode", leave=False,
-               disable=not job.progress)
 
     def write(summary: dict[str, Any]) -> None:
-        append_result(path, {**bases[summary["task"]], **summary})
-        bar.update()
+        append_result(path, {**bases[summary["task"]], **summary}, key)
+        report_progress(1, summary["task"])
 
     slots = [(part.context, threshold, episode) for part in job.parts for threshold, episode in part.slots]
-    try:
-        evaluate_batch(agent, slots, job.seed, write, max_steps=plan.preset.max_steps)
-    finally:
-        bar.close()
+    evaluate_batch(agent, slots, job.seed, write, max_steps=plan.preset.max_steps)
     return job.episodes
 
 
@@ -291,12 +286,13 @@ def batched_jobs(plan: RunPlan, model: Path, seed: int, parts: Sequence[TaskSlot
     groups = [tuple(ordered[i::n]) for i in range(n)]
     threads = 1 if n > 1 else 0  # one torch thread per worker process
     items = tuple(sorted((setting or {}).items()))
-    return [EvalJob(plan, model, seed, group, threads, snapshot, train_step, snapshot_step, progress=n == 1,
-                    setting=items, tuning=tuning) for group in groups]
+    return [EvalJob(plan, model, seed, group, threads, snapshot, train_step, snapshot_step, setting=items,
+                    tuning=tuning) for group in groups]
 
 
 def _run_jobs(jobs: list[EvalJob], workers: int, desc: str) -> None:
-    parallel_map(_evaluate_job, jobs, workers=workers, desc=desc, unit="batch")
+    """The batches in `workers` processes, one bar counting their episodes across all of them."""
+    parallel_map(_evaluate_job, jobs, workers=workers, desc=desc, unit="episode", units=lambda job: job.episodes)
 
 
 def run(agent: str, protocol: str = "standard", preset: str = "quick", config: dict[str, Any] | None = None,
@@ -363,7 +359,7 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple])
             if (key in wanted and record.get("preset") == plan.preset.name and "train_step" not in record
                     and not source.is_fewshot(record["task"])):
                 append_result(plan.results_path, {**record, "protocol": plan.protocol.name,
-                                                  "reused_from": source.name})
+                                                  "reused_from": source.name}, EPISODE_KEY)
                 wanted.discard(key)
                 copied.add(key)
     return copied

@@ -75,6 +75,10 @@ def plan_jobs(preset: str, experiments: Sequence[str] | None = None, agents: Seq
     unknown = [e for e in chosen if e not in EXPERIMENTS]
     if unknown:
         raise ValueError(f"unknown experiments {unknown}; valid: {', '.join(EXPERIMENTS)}")
+    known = list(dict.fromkeys(agent for name in chosen for agent, _ in EXPERIMENTS[name].entries))
+    if agents and (absent := [a for a in agents if a not in known]):
+        raise ValueError(f"agents {absent} are in none of the experiments {', '.join(chosen)}; "
+                         f"valid: {', '.join(known)}")
     jobs: dict[tuple, list[tuple[str, str]]] = {}
     for name in chosen:
         experiment = EXPERIMENTS[name]
@@ -291,12 +295,18 @@ def _local(jobs: list[Job], preset: str, root: Path, workers: int, finished: Cal
         for job in jobs:
             finished(run_job(job, preset, str(root)))
         return
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    from mtsafe_bench.common.parallel import worker_pool
+
+    with worker_pool(workers) as pool:  # its workers stop when this process is killed
         futures = [pool.submit(run_job, job, preset, str(root)) for job in jobs]
-        for future in as_completed(futures):
-            finished(future.result())
+        try:
+            for future in as_completed(futures):
+                finished(future.result())
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def _ray(jobs: list[Job], preset: str, root: Path, address: str | None, finished: Callable[[dict], None]) -> None:
