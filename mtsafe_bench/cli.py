@@ -176,11 +176,24 @@ def _run_command(args: argparse.Namespace) -> int:
     _positive(args, "seeds", "episodes", "workers")
     root = writable_folder(root, "--out")
     _data_folder()
+    published = _published(args)
     seeds = range(args.seeds) if args.seeds else None
     plans = [run(agent, args.protocol, args.preset, config, root=root, workers=args.workers, tasks=tasks,
                  episodes=args.episodes, seeds=seeds, select=args.select, tune=args.tune)
              for agent in args.agent]
-    frame = results_frame(r for plan in plans for r in read_results(plan.results_path))
+    new = [r for plan in plans for r in read_results(plan.results_path)]
+    if published:
+        from mtsafe_bench.report.compare import beside
+
+        compared = [r for source, records in published.items() for r in beside(new, records, args.protocol, source)]
+        frame = results_frame(new + compared)
+        for markdown, _, _ in tables(frame).values():
+            print(markdown)
+        board = root / "compared"
+        written = build_leaderboard(new + compared, board)
+        print(f"leaderboard ({len(written)} tables and figures: this run beside {', '.join(published)}): {board}")
+        return 0
+    frame = results_frame(new)
     for markdown, _, _ in tables(frame).values():
         print(markdown)
     board = plans[0].root / "leaderboard"
@@ -188,6 +201,22 @@ def _run_command(args: argparse.Namespace) -> int:
     print(f"results: {', '.join(str(p.results_path) for p in plans)}")
     print(f"leaderboard ({len(written)} tables and figures of every agent run under this preset): {board}")
     return 0
+
+
+def _published(args: argparse.Namespace) -> dict[str, list[dict]]:
+    """The records of each `--compare` folder, checked against this run's design before any work."""
+    from mtsafe_bench.datasets import GENERATOR_VERSION
+    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.report.compare import check_design
+
+    published = {}
+    for source in args.compare:
+        if not Path(source).exists():
+            raise ValueError(f"--compare {source!r} does not exist (a results folder, e.g. leaderboard/raw)")
+        records = read_results(Path(source))
+        check_design(records, args.protocol, args.preset, GENERATOR_VERSION, source)
+        published[source] = records
+    return published
 
 
 def _reproduce_command(args: argparse.Namespace) -> int:
@@ -239,7 +268,10 @@ def _leaderboard_command(args: argparse.Namespace) -> int:
     if not Path(args.results).exists():
         raise ValueError(f"--results {args.results!r} does not exist (a results folder or .jsonl file)")
     writable_folder(args.out, "--out")
-    for path in build_leaderboard(Path(args.results), Path(args.out), figures=not args.no_figures):
+    from mtsafe_bench.report.page import build_page
+
+    for path in [*build_leaderboard(Path(args.results), Path(args.out), figures=not args.no_figures),
+                 build_page(Path(args.out))]:
         print(f"written {path}")
     return 0
 
@@ -308,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tune", action="store_true",
                    help="choose each seed's evaluation-only settings among the agent's candidates on validation "
                         "episodes of its training tasks (the same budget for every agent), and report those")
+    p.add_argument("--compare", action="append", default=[], metavar="RESULTS",
+                   help="put this run's rows beside the results in RESULTS (e.g. leaderboard/raw) of the same "
+                        "protocol, preset, data and episodes, without retraining those agents")
     p.set_defaults(func=_run_command)
     p = sub.add_parser("reproduce", help="run the paper's experiments (Tables I-IV, ablations, p_beta) as jobs")
     p.add_argument("--preset", default="smoke", help="smoke (toy size, minutes), cpu (2 cores, hours), paper (GPU)")

@@ -264,7 +264,7 @@ def _evaluate_job(job: EvalJob) -> int:
                        "preset": plan.preset.name, "task": task, "seed": job.seed,
                        "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
                        "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": version,
-                       **fields}
+                       "generator_version": plan.generator_version, **fields}
 
     def write(summary: dict[str, Any]) -> None:
         append_result(path, {**bases[summary["task"]], **summary}, key)

@@ -406,7 +406,10 @@ def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence
     files = [p.relative_to(out) for p in Path(out).rglob("*")
              if p.is_file() and p != readme and p.relative_to(out).parts[0] != RAW_FOLDER]
     readme.write_text(reproduction_readme(root, preset, records, files))
-    return [*written, readme]
+    from mtsafe_bench.report.page import build_page
+
+    page = build_page(Path(out), f"mtsafe-bench: reproduction of the paper ({preset} preset)")
+    return [*written, readme, page]
 
 
 def publish_raw_records(root: Path, out: Path) -> list[Path]:

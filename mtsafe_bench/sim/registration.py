@@ -1,4 +1,6 @@
-"""Gymnasium registration of the nine tasks, done once when `mtsafe_bench` is imported."""
+"""Gymnasium registration of the nine tasks, done once when `mtsafe_bench` is imported: the online
+environments, and beside each its DSRL-style offline one (`Offline<Task>-v0`, whose code lives with
+the datasets: the entry point is a string, so this layer imports nothing above it)."""
 
 from __future__ import annotations
 
@@ -16,3 +18,7 @@ def register_tasks() -> None:
                 vector_entry_point="mtsafe_bench.sim.vector:SafeDrivingVectorEnv",
                 kwargs={"task": spec.name},
             )
+        offline = spec.env_id.replace("/", "/Offline")
+        if offline not in gymnasium.registry:
+            gymnasium.register(id=offline, entry_point="mtsafe_bench.datasets.offline_env:OfflineSafeDrivingEnv",
+                               kwargs={"task": spec.name})
