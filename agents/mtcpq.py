@@ -40,7 +40,7 @@ class MTCPQConfig:
     vae_hidden: int = 400  # width of the conditional VAE that scores actions as out of distribution
     task_dim: int = 16  # size of the task-ID embedding concatenated to the observation
     reward_critics: int = 2  # reward critics (the minimum is used)
-    cost_critics: int = 2  # cost critics (the maximum is used)
+    cost_critics: int = 2  # cost critics (the minimum is used, as in OSRL; docs/agents.md)
     gamma: float = 0.99  # discount of reward and cost
     tau: float = 0.005  # soft update rate of the target critics
     vae_kl_weight: float = 0.5  # weight of the VAE's KL term

@@ -1,29 +1,36 @@
 """The imitation gap: how often the scripted driver, its data and behaviour cloning fail, per task.
 
-    python benchmarks/imitation_gap.py [--preset cpu] [--episodes 17] [--seeds 1] [--tasks all] [--out DIR]
+    python benchmarks/imitation_gap.py [--preset cpu] [--trajectories N] [--episodes 17] [--seeds 1] [--tasks all]
+                                       [--out DIR]
 
 Trains `bc-safe` under the `standard` protocol on the preset's datasets (`--seeds` training seeds,
 their episodes pooled: one model's Hard failure rate moved from 11% to 19% between data that differ
-only in rounding, docs/imitation.md), evaluates them and the scripted `behavior` driver (seed 0)
+only in rounding, docs/imitation.md), reports each seed's snapshot chosen by the leaderboard's
+model selection (`--select`: training-curve episodes of the training tasks, disjoint from these;
+`--no-select` the final model), evaluates them and the scripted `behavior` driver (seed 0)
 on the same `--episodes` evaluation seeds per task, and prints per
 task and per difficulty the failure rate (collision or leaving the road) of the behaviour data, of
 `behavior` and of `bc-safe`, with 95% Wilson intervals, arrival rates, the failures by kind
 (`mtsafe_bench.sim.failures`) and whether bc-safe meets the target of issue 22: at most 2x the data's
 failure rate ("yes" when its interval's upper end is under it, "no" when the lower end is above,
 else "undecided") and at least 80% arrivals. Results are cached in `--out` like any run, so a
-second call only prints.
+second call only prints. `--trajectories N` trains on N trajectories per task instead of the preset's
+(a point of the data-scaling curve; the first N of a larger cached dataset are those N, so after
+`datasets build --preset full` every smaller point is cut from it without collecting).
 """
 
 from __future__ import annotations
 
 import argparse
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from mtsafe_bench.datasets import build
+from mtsafe_bench.datasets import Preset, build, resolve_preset
+from mtsafe_bench.eval.protocols import RUN_PRESETS, get_run_preset
 from mtsafe_bench.eval.results import read_results
 from mtsafe_bench.eval.runner import DATASET_SEED, run
 from mtsafe_bench.report.stats import rate_text, wilson_interval
@@ -34,7 +41,7 @@ FAIL_RATIO = 2.0  # bc-safe may fail at most this many times as often as its dat
 MIN_ARRIVAL = 0.8
 
 
-def data_failures(preset: str, tasks: list[str]) -> dict[str, tuple[int, int]]:
+def data_failures(preset: str | Preset, tasks: list[str]) -> dict[str, tuple[int, int]]:
     """(failed, episodes) of each task's behaviour data: ended by a collision or by leaving the road."""
     out = {}
     for task, dataset in build(tasks, preset, seed=DATASET_SEED).items():
@@ -53,23 +60,39 @@ def verdict(failed: int, n: int, data_rate: float, arrived: int) -> str:
     return f"failures <= {FAIL_RATIO:g}x data: {fail}; arrival >= {MIN_ARRIVAL:.0%}: {arrive}"
 
 
+def run_preset(name: str, trajectories: int | None) -> str:
+    """The run preset `name`, or, with `trajectories`, a copy of it on that many per task (registered
+    under `<name>-n<trajectories>`: its models, results and data are its own)."""
+    if trajectories is None:
+        return name
+    base = get_run_preset(name)
+    scaled = f"{name}-n{trajectories}"
+    RUN_PRESETS[scaled] = replace(base, name=scaled, dataset=replace(resolve_preset(base.dataset),
+                                                                     episodes=trajectories))
+    return scaled
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--trajectories", type=int, help="training trajectories per task (default: the preset's)")
     parser.add_argument("--episodes", type=int, default=17, help="evaluation episodes per task and seed")
     parser.add_argument("--seeds", type=int, default=1, help="training seeds of bc-safe, their episodes pooled")
     parser.add_argument("--tasks", default="all", help="a split or comma-separated task names")
     parser.add_argument("--out", type=Path, default=Path("runs/imitation-gap"))
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--no-select", action="store_true",
+                        help="report each seed's final model, not its selected snapshot (the leaderboard's rule)")
     args = parser.parse_args()
     tasks = list(SPLITS[args.tasks]) if args.tasks in SPLITS else [get_task(t).name for t in args.tasks.split(",")]
 
-    data = data_failures(args.preset, tasks)
+    preset = run_preset(args.preset, args.trajectories)
+    data = data_failures(RUN_PRESETS[preset].dataset, tasks)
     records = []
     for agent in AGENTS:
         seeds = range(args.seeds if agent == "bc-safe" else 1)  # the scripted driver has nothing to train
-        plan = run(agent, "standard", args.preset, root=args.out, workers=args.workers, seeds=seeds, tasks=tasks,
-                   episodes=args.episodes)
+        plan = run(agent, "standard", preset, root=args.out, workers=args.workers, seeds=seeds, tasks=tasks,
+                   episodes=args.episodes, select=agent == "bc-safe" and not args.no_select)
         records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] in seeds]
     frame = pd.DataFrame(records).drop_duplicates(["agent", "task", "seed", "episode"])
     frame["failed"] = frame["crashed"] | frame["off_road"]

@@ -86,7 +86,9 @@ def test_cache_is_reused_and_corruption_or_a_changed_config_rebuilds(data_dir, m
     # a changed configuration is a different dataset
     bigger = build(["EasyMean"], Preset(episodes=4, expert_episodes=2, max_steps=25), workers=1)["EasyMean"]
     assert bigger.record["episodes"] == 4 and bigger.record["config_hash"] != first.record["config_hash"]
-    # a record written by another configuration is never trusted
+    # a record written by another configuration is never trusted (the larger data gone: else cut from it)
+    for larger in data_dir.glob("EasyMean-e4x2m25-s0.*"):
+        larger.unlink()
     record = path.with_suffix(".json").read_text().replace(first.record["config_hash"], "0" * 16)
     path.with_suffix(".json").write_text(record)
     calls = []
@@ -159,3 +161,17 @@ def test_the_behaviour_sweep_spans_the_threshold(data_dir):
     assert (costs <= 20).mean() >= 0.2
     assert (costs > 30).mean() >= 0.2
     assert spearmanr(rewards, costs).statistic >= 0.3
+
+
+def test_a_smaller_preset_is_cut_from_a_larger_cached_one_byte_for_byte(tmp_path, monkeypatch):
+    monkeypatch.setenv("MTSAFE_DATA_DIR", str(tmp_path / "direct"))
+    direct = build(["EasyMean"], SMALL, workers=1)["EasyMean"]
+    monkeypatch.setenv("MTSAFE_DATA_DIR", str(tmp_path / "cut"))
+    build(["EasyMean"], Preset(episodes=5, expert_episodes=1, max_steps=25), workers=1)
+    collected = []
+    real = datasets.collection.run_job
+    monkeypatch.setattr(datasets.collection, "run_job", lambda job: collected.append(job) or real(job))
+    cut = build(["EasyMean"], SMALL, workers=1)["EasyMean"]
+    assert {j.purpose for j in collected} == {EXPERT}  # only the expert pool is collected
+    assert cut.record["checksum"] == direct.record["checksum"] and arrays_equal(cut.data, direct.data)
+    assert cut.record["config_hash"] == direct.record["config_hash"]

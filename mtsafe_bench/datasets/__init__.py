@@ -12,6 +12,7 @@ agents draw contextual prompts and the few-shot protocol draws its k demonstrati
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,12 +33,14 @@ from mtsafe_bench.datasets.sweep import (
 from mtsafe_bench.sim.costs import COST_COMPONENTS, CostConfig, RewardConfig
 from mtsafe_bench.sim.tasks import SPLITS, get_task
 
-GENERATOR_VERSION = 8  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks;
+GENERATOR_VERSION = 9  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no junction deadlocks;
 # 4: crossing cars predicted, a margin to yielding cars; 5: a collision or leaving the road costs 35, not 20;
 # 6: the observation carries the traffic in the ego's path, the lanes beside it, crossing cars and the
 # give-way conflict time the drivers decide on (95 floats, was 73; docs/imitation.md); 7: a traffic car
 # in the ego's path ahead of it does not stop there to give way to it; 8: the traffic acts, moves, yields
-# and collides in compiled kernels (sim.core): the same simulator to rounding, other bits (libm's trigonometry)
+# and collides in compiled kernels (sim.core): the same simulator to rounding, other bits (libm's trigonometry);
+# 9: the `cpu` datasets hold 100 trajectories per task, not 30 (multi-task BC's Hard failures 16% -> 9%,
+# docs/imitation.md); the simulation is version 8's
 DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
 
 
@@ -51,7 +54,8 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(episodes=4, expert_episodes=3, max_steps=40),
     "quick": Preset(episodes=6, expert_episodes=5),
-    "cpu": Preset(episodes=30, expert_episodes=10),  # the CPU reproduction: five blocks of the sweep per task
+    # the CPU reproduction: 100 trajectories per task, the first 100 of `full` (docs/imitation.md, data scale)
+    "cpu": Preset(episodes=100, expert_episodes=10),
     "full": Preset(episodes=1000, expert_episodes=60),
 }
 
@@ -182,17 +186,49 @@ def _expert_pool(episodes: list[dict[str, np.ndarray]], task: str) -> dict[str, 
 
 def _cached(task: str, kind: str, preset: str | Preset, seed: int, say: bool = False
             ) -> tuple[dict[str, np.ndarray], dict] | None:
-    """The valid cache entry of a task's training data or expert pool, or None; with `say`, a
-    line naming the file and why it is (re)built."""
+    """The valid cache entry of a task's training data or expert pool, or None. A missing training
+    set may be cut from a larger cached one (`_prefix_of_larger`). With `say`, a line names a file
+    that must be collected or rebuilt, and why."""
     config = _config(task, kind, resolve_preset(preset), seed)
     path = _path(task, kind, _preset_name(preset), seed)
     found, reason = store.inspect(path, store.config_hash(config))
-    if found is None and say:
+    if found is None and kind == "training":
+        found = _prefix_of_larger(task, preset, seed)
+        reason = "cut from a larger cached dataset" if found is not None else reason
+    if say and reason != "valid":
         from tqdm import tqdm
 
-        tqdm.write(f"dataset {path.name}: {'collecting' if reason == 'missing' else 'rebuilding'} ({reason})",
-                   file=sys.stderr)
+        action = {"missing": "collecting", "cut from a larger cached dataset": "made"}.get(reason, "rebuilding")
+        tqdm.write(f"dataset {path.name}: {action} ({reason})", file=sys.stderr)
     return found
+
+
+def _prefix_of_larger(task: str, preset: str | Preset, seed: int) -> tuple[dict[str, np.ndarray], dict] | None:
+    """A task's training data cut from a larger cached one of the same configuration: episode i is
+    the same episode whatever the preset's size (its seed and sweep level depend on i alone), so the
+    first N episodes of the `full` data are the N-episode data, byte for byte (tested)."""
+    spec = resolve_preset(preset)
+    mine = json.loads(json.dumps(_config(task, "training", spec, seed), default=str))  # as a record holds it
+
+    def comparable(config: dict) -> dict:
+        return {**config, "preset": {k: v for k, v in config["preset"].items() if k == "max_steps"}}
+
+    for meta in sorted(store.data_dir().glob(f"{task}-*-s{seed}.json")):
+        try:
+            record = json.loads(meta.read_text())
+            larger = {k: record[k] for k in mine}
+        except (OSError, ValueError, KeyError):
+            continue
+        if comparable(larger) != comparable(mine) or larger["preset"]["episodes"] <= spec.episodes:
+            continue
+        found = store.load(meta.with_suffix(".npz"), store.config_hash(larger))
+        if found is None:
+            continue
+        arrays, keep = found[0], found[0]["episode_index"] < spec.episodes
+        cut = {k: (v[: spec.episodes] if k.startswith("episode_") and k != "episode_index" else v[keep])
+               for k, v in arrays.items()}
+        return _store_arrays(task, "training", preset, seed, cut)
+    return None
 
 
 def _partial_folder(task: str, kind: str, preset: str | Preset, seed: int) -> Path:
@@ -210,14 +246,20 @@ def _store_collected(task: str, kind: str, preset: str | Preset, seed: int,
     if arrays is None:
         raise RuntimeError(f"{task}: none of the {len(episodes)} expert candidates was safe; "
                            "raise the preset's expert_episodes")
+    saved = _store_arrays(task, kind, preset, seed, arrays)
+    resume.discard(_partial_folder(task, kind, preset, seed))
+    return saved
+
+
+def _store_arrays(task: str, kind: str, preset: str | Preset, seed: int,
+                  arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict]:
+    """Cache a dataset's arrays with their record (configuration, counts, normalisation references)."""
     trajectories = split_trajectories(arrays)
     config = _config(task, kind, resolve_preset(preset), seed)
     record = {**config, "config_hash": store.config_hash(config), "episodes": len(trajectories),
               "transitions": int(len(arrays["rewards"])), "normalization": _normalization(trajectories),
               "cost_components": list(COST_COMPONENTS)}
-    saved = store.save(_path(task, kind, _preset_name(preset), seed), arrays, record)
-    resume.discard(_partial_folder(task, kind, preset, seed))
-    return arrays, saved
+    return arrays, store.save(_path(task, kind, _preset_name(preset), seed), arrays, record)
 
 
 def _collect(wanted: list[tuple[str, str]], preset: str | Preset, seed: int, workers: int,
