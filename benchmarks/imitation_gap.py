@@ -5,9 +5,9 @@
 
 Trains `bc-safe` under the `standard` protocol on the preset's datasets (`--seeds` training seeds,
 their episodes pooled: one model's Hard failure rate moved from 11% to 19% between data that differ
-only in rounding, docs/imitation.md), reports each seed's snapshot chosen by the leaderboard's
-model selection (`--select`: training-curve episodes of the training tasks, disjoint from these;
-`--no-select` the final model), evaluates them and the scripted `behavior` driver (seed 0)
+only in rounding, docs/imitation.md), reports each seed's final model (with `--select`, the snapshot
+the leaderboard's model selection chooses on training-curve episodes, disjoint from these),
+evaluates them and the scripted `behavior` driver (seed 0)
 on the same `--episodes` evaluation seeds per task, and prints per
 task and per difficulty the failure rate (collision or leaving the road) of the behaviour data, of
 `behavior` and of `bc-safe`, with 95% Wilson intervals, arrival rates, the failures by kind
@@ -81,8 +81,8 @@ def main() -> None:
     parser.add_argument("--tasks", default="all", help="a split or comma-separated task names")
     parser.add_argument("--out", type=Path, default=Path("runs/imitation-gap"))
     parser.add_argument("--workers", type=int, default=None)
-    parser.add_argument("--no-select", action="store_true",
-                        help="report each seed's final model, not its selected snapshot (the leaderboard's rule)")
+    parser.add_argument("--select", action="store_true",
+                        help="report each seed's snapshot chosen by model selection, not its final model")
     args = parser.parse_args()
     tasks = list(SPLITS[args.tasks]) if args.tasks in SPLITS else [get_task(t).name for t in args.tasks.split(",")]
 
@@ -92,7 +92,7 @@ def main() -> None:
     for agent in AGENTS:
         seeds = range(args.seeds if agent == "bc-safe" else 1)  # the scripted driver has nothing to train
         plan = run(agent, "standard", preset, root=args.out, workers=args.workers, seeds=seeds, tasks=tasks,
-                   episodes=args.episodes, select=agent == "bc-safe" and not args.no_select)
+                   episodes=args.episodes, select=agent == "bc-safe" and args.select)
         records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] in seeds]
     frame = pd.DataFrame(records).drop_duplicates(["agent", "task", "seed", "episode"])
     frame["failed"] = frame["crashed"] | frame["off_road"]
