@@ -39,8 +39,8 @@ GENERATOR_VERSION = 9  # 2: Latin-block sweep, time-gap speed look-ahead; 3: no 
 # give-way conflict time the drivers decide on (95 floats, was 73; docs/imitation.md); 7: a traffic car
 # in the ego's path ahead of it does not stop there to give way to it; 8: the traffic acts, moves, yields
 # and collides in compiled kernels (sim.core): the same simulator to rounding, other bits (libm's trigonometry);
-# 9: the `cpu` datasets hold 100 trajectories per task, not 30 (multi-task BC's Hard failures 16% -> 9%,
-# docs/imitation.md); the simulation is version 8's
+# 9: the `cpu` datasets hold 300 trajectories per task, not 30 (multi-task BC's Hard failures 16% at 30,
+# 9% at 100, 6% at 300: docs/imitation.md); the simulation is version 8's
 DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
 
 
@@ -54,8 +54,8 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(episodes=4, expert_episodes=3, max_steps=40),
     "quick": Preset(episodes=6, expert_episodes=5),
-    # the CPU reproduction: 100 trajectories per task, the first 100 of `full` (docs/imitation.md, data scale)
-    "cpu": Preset(episodes=100, expert_episodes=10),
+    # the CPU reproduction: 300 trajectories per task, the first 300 of `full` (docs/imitation.md, data scale)
+    "cpu": Preset(episodes=300, expert_episodes=10),
     "full": Preset(episodes=1000, expert_episodes=60),
 }
 

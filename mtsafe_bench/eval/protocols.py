@@ -75,7 +75,7 @@ RUN_PRESETS: dict[str, RunPreset] = {p.name: p for p in (
     RunPreset("smoke", dataset="tiny", agent="tiny", seeds=1, episodes=1, max_steps=30, curve_episodes=1,
               curve_points=3),
     RunPreset("quick", dataset="quick", agent="quick", seeds=1, episodes=2),
-    # the `cpu` datasets (100 trajectories per task: 6 cannot teach a cost condition); 3 episodes per task
+    # the `cpu` datasets (300 trajectories per task: 6 cannot teach a cost condition); 3 episodes per task
     # and seed (the protocols' 10 at `paper`) and 3 one-episode points per training curve keep the whole
     # `reproduce --preset cpu` within 8 hours of 2 cores (~6.3 h by the dry run's estimate, docs/performance.md)
     RunPreset("cpu", dataset="cpu", agent="cpu", episodes=3, curve_episodes=1, curve_points=3),
