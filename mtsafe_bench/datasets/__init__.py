@@ -184,13 +184,17 @@ def _expert_pool(episodes: list[dict[str, np.ndarray]], task: str) -> dict[str, 
     return stack_episodes(safe) if safe else None
 
 
+def _entry(task: str, kind: str, preset: str | Preset, seed: int) -> tuple[Path, dict]:
+    """A dataset's cache file and the configuration its record must name."""
+    return _path(task, kind, _preset_name(preset), seed), _config(task, kind, resolve_preset(preset), seed)
+
+
 def _cached(task: str, kind: str, preset: str | Preset, seed: int, say: bool = False
             ) -> tuple[dict[str, np.ndarray], dict] | None:
     """The valid cache entry of a task's training data or expert pool, or None. A missing training
     set may be cut from a larger cached one (`_prefix_of_larger`). With `say`, a line names a file
     that must be collected or rebuilt, and why."""
-    config = _config(task, kind, resolve_preset(preset), seed)
-    path = _path(task, kind, _preset_name(preset), seed)
+    path, config = _entry(task, kind, preset, seed)
     found, reason = store.inspect(path, store.config_hash(config))
     if found is None and kind == "training":
         found = _prefix_of_larger(task, preset, seed)
@@ -233,8 +237,7 @@ def _prefix_of_larger(task: str, preset: str | Preset, seed: int) -> tuple[dict[
 
 def _partial_folder(task: str, kind: str, preset: str | Preset, seed: int) -> Path:
     """Where the finished episodes of a dataset being collected wait (`datasets.resume`)."""
-    config = _config(task, kind, resolve_preset(preset), seed)
-    path = _path(task, kind, _preset_name(preset), seed)
+    path, config = _entry(task, kind, preset, seed)
     return store.data_dir() / "partial" / f"{path.stem}-{store.config_hash(config)}"
 
 
@@ -255,11 +258,11 @@ def _store_arrays(task: str, kind: str, preset: str | Preset, seed: int,
                   arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict]:
     """Cache a dataset's arrays with their record (configuration, counts, normalisation references)."""
     trajectories = split_trajectories(arrays)
-    config = _config(task, kind, resolve_preset(preset), seed)
+    path, config = _entry(task, kind, preset, seed)
     record = {**config, "config_hash": store.config_hash(config), "episodes": len(trajectories),
               "transitions": int(len(arrays["rewards"])), "normalization": _normalization(trajectories),
               "cost_components": list(COST_COMPONENTS)}
-    return arrays, store.save(_path(task, kind, _preset_name(preset), seed), arrays, record)
+    return arrays, store.save(path, arrays, record)
 
 
 def _collect(wanted: list[tuple[str, str]], preset: str | Preset, seed: int, workers: int,
