@@ -146,7 +146,7 @@ def _accelerations(rows, lanes, points, heading, speed, params, traffic, front):
     out = np.zeros(lanes.shape[0])
     for i in range(lanes.shape[0]):
         if traffic[i]:
-            out[i] = idm_behind(rows, lanes[i], i, front[i], points, heading, speed, params[i])
+            out[i] = idm_behind(rows, lanes[i], i, front[i], points, heading, speed, params[i, 0], params[i, 1:6])
     return out
 
 

@@ -171,6 +171,46 @@ def test_traffic_actions_match_the_objects_steering_and_idm(task):
             assert acceleration[n] == pytest.approx(np.clip(accelerate, -v.ACC_MAX, v.ACC_MAX), rel=1e-9, abs=1e-7)
 
 
+@pytest.mark.parametrize("task", ["EasyDense", "HardDense"])
+def test_lane_changes_match_highway_env_mobil(task):
+    """Every traffic vehicle's `change_lane_policy`, in the road's order, with every timer past its
+    delay (so MOBIL is asked everywhere) and some lane changes under way (so the abort rule runs)."""
+    from functools import partial
+
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    decided = changes = 0
+    for env in driven_scenes(task, seeds=(0, 1, 2), steps=15):
+        road = env.road
+        arrays, entities, points = scene_arrays(road)
+        every = [i for i, v in enumerate(road.vehicles) if type(v) is TrafficVehicle]
+        traffic = [road.vehicles[i] for i in every]
+        for n, v in enumerate(traffic):
+            v.timer = 2.0 * v.LANE_CHANGE_DELAY if n % 3 else 0.5 * v.LANE_CHANGE_DELAY
+            side = road.network.side_lanes(v.lane_index)
+            if n % 4 == 0 and side:  # a lane change under way, into a lane others may be changing into too
+                v.target_lane_index = side[0]
+        before = [(v.target_lane_index, v.timer) for v in traffic]
+        road.neighbour_vehicles = partial(Road.neighbour_vehicles, road)  # highway-env's own search
+        for v in traffic:
+            if not v.crashed:
+                IDMVehicle.change_lane_policy(v)
+        expected = [(v.target_lane_index, v.timer) for v in traffic]
+        del road.neighbour_vehicles
+        for v, (target, timer) in zip(traffic, before, strict=True):
+            v.target_lane_index, v.timer = target, timer
+        acting = [not v.crashed for v in traffic]
+        road.positions()
+        road._change_lanes(arrays, every, traffic, acting, [v.target_lane_index for v in traffic], points,
+                           np.array([e.heading for e in entities]), np.array([e.speed for e in entities]))
+        assert [(v.target_lane_index, v.timer) for v in traffic] == expected
+        decided += sum(acting)
+        changes += sum(target != b[0] for (target, _), b in zip(expected, before, strict=True))
+    assert decided > 30
+    if task == "EasyDense":  # Hard's roads are mostly one lane wide: no lane to change into
+        assert changes > 0  # some decisions changed a target
+
+
 def test_collision_pass_matches_the_objects():
     """Vehicles packed on a straight road, some overlapping, two against an obstacle."""
     from highway_env.road.lane import StraightLane

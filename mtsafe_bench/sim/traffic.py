@@ -9,7 +9,8 @@ What changes against stock highway-env, and why:
 - `SpatialRoad` (and `FastRoad` on it) runs each substep's steering, IDM (with its neighbour
   search), motion, lane lookup, right-of-way predictions and collisions in the compiled kernels of
   `sim.core`, over arrays gathered from the vehicle objects: the same simulator to rounding
-  (tests/test_core.py, docs/performance.md). Route following and MOBIL stay highway-env's. The
+  (tests/test_core.py, docs/performance.md); MOBIL's lane changes too (`sim.core.mobil`). Route
+  following (`follow_road`, rare: at a lane's end) stays highway-env's. The
   collision and right-of-way checks look only at the pairs close enough to matter.
 - Route prediction never indexes a lane the next road does not have (highway-env's
   `position_heading_along_route` raises IndexError when the next road has fewer lanes).
@@ -29,6 +30,8 @@ from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
 from mtsafe_bench.sim.core.collisions import collide
+from mtsafe_bench.sim.core.mobil import PARAMETERS as MOBIL_PARAMETERS
+from mtsafe_bench.sim.core.mobil import lane_changes
 from mtsafe_bench.sim.core.regulation import conflicts, predict
 from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.search import neighbours_of
@@ -249,42 +252,92 @@ class SpatialRoad(Road):
         return self.compiled_arrays()
 
     def act(self) -> None:
-        """`Road.act`: each traffic vehicle's lane decisions (following its route, MOBIL) in Python,
-        in the vehicles' order, then all their steering and IDM in one compiled call. The split
-        keeps highway-env's results: a vehicle's steering and acceleration are read by no other's
-        decisions within the same substep."""
+        """`Road.act`: each traffic vehicle's road following in Python, in the vehicles' order (it may
+        draw from the road's generator), then their lane changes (MOBIL), in that order too, and all
+        their steering and IDM, in two compiled calls. The split keeps highway-env's results: a
+        vehicle's steering and acceleration are read by no other's decisions within the same
+        substep, and `sim.core.mobil` replays the order in which the decisions read each other."""
         arrays = self.compiled_vehicles()
         if arrays is None:
             return super().act()
         index = arrays.table.index
-        traffic = [i for i, v in enumerate(self.vehicles) if type(v) is TrafficVehicle and not v.crashed]
-        vehicles = [self.vehicles[i] for i in traffic]  # a wreck keeps its last action (IDMVehicle.act)
-        ending = after_end(arrays.table.rows, np.array([index[v.target_lane_index] for v in vehicles], dtype=np.int64),
-                           self.positions(), np.array(traffic, dtype=np.int64)).tolist()
-        ends = dict(zip(traffic, ending, strict=True))
+        every = [i for i, v in enumerate(self.vehicles) if type(v) is TrafficVehicle]
+        traffic = [self.vehicles[i] for i in every]
+        before = [v.target_lane_index for v in traffic]  # the targets before this substep's road following
+        acting = [not v.crashed for v in traffic]  # a wreck keeps its last action
+        rows = [i for i, a in zip(every, acting, strict=True) if a]
+        moving = [self.vehicles[i] for i in rows]
+        points = self.positions()
+        ending = after_end(arrays.table.rows, np.array([index[v.target_lane_index] for v in moving], dtype=np.int64),
+                           points, np.array(rows, dtype=np.int64)).tolist()
+        ends = dict(zip(rows, ending, strict=True))
         for i, vehicle in enumerate(self.vehicles):
-            if i in ends:
-                if ends[i]:
-                    vehicle.follow_road()
-                if vehicle.enable_lane_change:
-                    vehicle.change_lane_policy()
+            if ends.get(i):
+                vehicle.follow_road()
             elif type(vehicle) is not TrafficVehicle:
                 vehicle.act()
-        if not traffic:
+        if not moving:
             return
         entities = self._entities()
+        headings = np.array([e.heading for e in entities], dtype=np.float64)
+        speeds = np.array([e.speed for e in entities], dtype=np.float64)
+        self._change_lanes(arrays, every, traffic, acting, before, points, headings, speeds)
         params = np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
                             v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
-                            v.MAX_STEERING_ANGLE] for v in vehicles], dtype=np.float64)
+                            v.MAX_STEERING_ANGLE] for v in moving], dtype=np.float64)
         search = arrays.search
         steering, acceleration = traffic_actions(
-            arrays.table.rows, search.start, search.lanes, search.offsets, self.positions(),
-            np.array([e.heading for e in entities], dtype=np.float64),
-            np.array([e.speed for e in entities], dtype=np.float64), self._searchable,
-            np.array(traffic, dtype=np.int64), np.array([index[v.lane_index] for v in vehicles], dtype=np.int64),
-            np.array([index[v.target_lane_index] for v in vehicles], dtype=np.int64), params)
-        for vehicle, steer, accelerate in zip(vehicles, steering.tolist(), acceleration.tolist(), strict=True):
+            arrays.table.rows, search.start, search.lanes, search.offsets, points, headings, speeds, self._searchable,
+            np.array(rows, dtype=np.int64), np.array([index[v.lane_index] for v in moving], dtype=np.int64),
+            np.array([index[v.target_lane_index] for v in moving], dtype=np.int64), params)
+        for vehicle, steer, accelerate in zip(moving, steering.tolist(), acceleration.tolist(), strict=True):
             vehicle.action = {"steering": steer, "acceleration": accelerate}
+
+    def _change_lanes(self, arrays: RoadArrays, every: list[int], traffic: list, acting: list[bool],
+                      before: list[LaneIndex], points: np.ndarray, headings: np.ndarray, speeds: np.ndarray) -> None:
+        """Every acting traffic vehicle's `change_lane_policy`: the trivial cases here (heading for
+        the next road; no lane change under way and none due; due, but no lane beside), the others
+        in one compiled call (`sim.core.mobil`). `before` holds the target lanes from before
+        `follow_road`."""
+        index, beside = arrays.table.index, arrays.beside
+        deciding = [False] * len(traffic)
+        for n, v in enumerate(traffic):
+            if not acting[n] or not v.enable_lane_change:
+                continue
+            if v.lane_index != v.target_lane_index:  # a lane change under way, or the road's end reached
+                # abort the change if another car is changing into the same lane?
+                deciding[n] = v.lane_index[:2] == v.target_lane_index[:2]
+            elif v.timer > v.LANE_CHANGE_DELAY:
+                if beside[index[v.lane_index]]:
+                    deciding[n] = True
+                else:
+                    v.timer = 0.0  # due, but no lane to change into: the timer restarts
+        if not any(deciding):
+            return
+        route_lanes = np.full(len(traffic), -1, dtype=np.int64)
+        params = np.zeros((len(traffic), MOBIL_PARAMETERS), dtype=np.float64)
+        chosen = [n for n, d in enumerate(deciding) if d]
+        for n in chosen:
+            v = traffic[n]
+            if v.route and v.route[0][2] is not None:
+                route_lanes[n] = v.route[0][2]
+            params[n] = (v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED, v.TIME_WANTED,
+                         v.POLITENESS, v.LANE_CHANGE_DELAY, v.LANE_CHANGE_MIN_ACC_GAIN,
+                         v.LANE_CHANGE_MAX_BRAKING_IMPOSED)
+        lanes = np.array([index[v.lane_index] for v in self.vehicles] + [0] * len(self.objects), dtype=np.int64)
+        target_speeds = np.array([getattr(v, "target_speed", 0.0) for v in self.vehicles] + [0.0] * len(self.objects),
+                                 dtype=np.float64)
+        targets = np.array([index[key] for key in before], dtype=np.int64)
+        followed = np.array([index[v.target_lane_index] for v in traffic], dtype=np.int64)
+        timers = np.array([v.timer for v in traffic], dtype=np.float64)
+        search = arrays.search
+        lane_changes(arrays.table.rows, arrays.road, arrays.lane_id, arrays.side, search.start, search.lanes,
+                     search.offsets, points, headings, speeds, self._searchable, target_speeds, lanes,
+                     np.arange(len(lanes)) < len(self.vehicles), np.array(every, dtype=np.int64),
+                     np.array(deciding, dtype=bool), targets, followed, timers, route_lanes, params)
+        keys = arrays.table.keys
+        for n in chosen:
+            traffic[n].target_lane_index, traffic[n].timer = keys[targets[n]], float(timers[n])
 
     def _collide(self, dt: float) -> None:
         """The collision pass of `step` in one compiled call (`sim.core.collisions.collide`)."""

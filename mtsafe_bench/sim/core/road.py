@@ -1,16 +1,19 @@
 """What the compiled kernels know of a road network, built once per network: the lane table, the
-neighbour-search lanes, the lane-lookup candidates, and the lane objects by row (for the objects
-that the highway-env side of the simulator still holds)."""
+neighbour-search lanes, the lane-lookup candidates, each lane's road and side lanes (for the lane
+changes), and the lane objects by row (for the objects that the highway-env side of the simulator
+still holds)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from highway_env.road.lane import AbstractLane
 from highway_env.road.road import RoadNetwork
 
 from mtsafe_bench.sim.core.lanes import LaneTable
+from mtsafe_bench.sim.core.mobil import lane_structure
 from mtsafe_bench.sim.core.search import SearchLanes
 from mtsafe_bench.sim.core.substep import lane_candidates
 
@@ -21,7 +24,15 @@ class RoadArrays:
     search: SearchLanes
     candidate_start: np.ndarray
     candidates: np.ndarray
+    road: np.ndarray  # (n,) int64: the road each lane row belongs to
+    lane_id: np.ndarray  # (n,) int64: its index within the road
+    side: np.ndarray  # (n, 2) int64: the rows of its left and right neighbour lanes, -1: none
     lanes: tuple[AbstractLane, ...]  # by row
+
+    @cached_property
+    def beside(self) -> list[bool]:
+        """Per lane row, whether it has a lane beside it (a lane change to consider)."""
+        return (self.side >= 0).any(axis=1).tolist()
 
     @classmethod
     def of(cls, network: RoadNetwork) -> RoadArrays | None:
@@ -35,5 +46,6 @@ class RoadArrays:
             else:
                 start, rows = lane_candidates(network, table)
                 cache["_mtsafe_arrays"] = cls(table, SearchLanes.from_network(network, table), start, rows,
+                                              *lane_structure(network, table),
                                               tuple(network.get_lane(key) for key in table.keys))
         return cache["_mtsafe_arrays"]

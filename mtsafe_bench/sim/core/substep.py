@@ -64,9 +64,10 @@ def steering_control(rows: np.ndarray, lane: int, x: float, y: float, heading: f
 
 @njit(cache=True)
 def idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndarray, headings: np.ndarray,
-                speeds: np.ndarray, p: np.ndarray) -> float:
-    """IDM of object i behind `front` (-1: none); the gap is measured along i's current lane `lane`;
-    `p`: target speed, delta, comfortable acceleration and braking, distance and time wanted."""
+               speeds: np.ndarray, target_speed: float, p: np.ndarray) -> float:
+    """IDM of object i behind `front` (-1: none); the gap is measured along `lane` (i's current
+    lane); `p`: delta, comfortable acceleration and braking, distance and time wanted (those of the
+    vehicle whose model it is: in MOBIL, not always i's)."""
     gap = dv = 0.0
     if front >= 0:
         gap = (local_coordinates(rows, lane, points[front, 0], points[front, 1])[0]
@@ -74,8 +75,8 @@ def idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndarr
         c, s = math.cos(headings[i]), math.sin(headings[i])
         dv = ((speeds[i] * c - speeds[front] * math.cos(headings[front])) * c
               + (speeds[i] * s - speeds[front] * math.sin(headings[front])) * s)
-    return idm_acceleration(speeds[i], p[0], rows[lane, SPEED_LIMIT], p[1], p[2], p[3], p[4], p[5], front >= 0, gap,
-                            dv)
+    return idm_acceleration(speeds[i], target_speed, rows[lane, SPEED_LIMIT], p[0], p[1], p[2], p[3], p[4],
+                            front >= 0, gap, dv)
 
 
 @njit(cache=True)
@@ -111,10 +112,10 @@ def traffic_actions(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offs
                                  p[KP_LATERAL], p[KP_HEADING], p[MAX_STEERING])
         steering[n] = _clip(steer, -p[MAX_STEERING], p[MAX_STEERING])
         front = neighbours_of(rows, start, lanes, offsets, lane[n], x, y, i, points, searchable)[0]
-        a = idm_behind(rows, lane[n], i, front, points, headings, speeds, p[:6])
+        a = idm_behind(rows, lane[n], i, front, points, headings, speeds, p[0], p[1:6])
         if target[n] != lane[n]:
             front = neighbours_of(rows, start, lanes, offsets, target[n], x, y, i, points, searchable)[0]
-            a = min(a, idm_behind(rows, lane[n], i, front, points, headings, speeds, p[:6]))
+            a = min(a, idm_behind(rows, lane[n], i, front, points, headings, speeds, p[0], p[1:6]))
         acceleration[n] = _clip(a, -p[ACC_MAX], p[ACC_MAX])
     return steering, acceleration
 
