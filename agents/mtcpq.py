@@ -12,6 +12,7 @@ embedding concatenated to the observation of every network (the paper's "Baselin
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -27,7 +28,7 @@ from mtsafe_agents.common.data import MultiTaskTransitions
 from mtsafe_agents.common.networks import CriticEnsemble, GaussianPolicy, Normalizer, TaskMLP
 from mtsafe_agents.common.torch_agent import adam, config_presets
 from mtsafe_agents.common.trainer import train
-from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.agent import AgentError, TrainingData
 from mtsafe_bench.eval.registry import register_agent
 
 
@@ -48,6 +49,9 @@ class MTCPQConfig:
     ood_quantile: float = 0.75  # per-task quantile of the VAE's KL above which an action is OOD
     ood_threshold_scale: float = 1.5  # the OOD cost target, times the task's discounted budget
     alpha_max: float = 1.0  # upper bound of the OOD penalty's dual variable
+    # "live": the penalty's gradient raises the online cost critic on OOD actions (CPQ's objective);
+    # "inert": OSRL's code, the penalty evaluated with the target critic under no_grad, so only alpha moves
+    ood_penalty: str = "live"
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
     alpha_lr: float = 1e-3  # dual step size
@@ -164,6 +168,9 @@ class MTCPQAgent(TaskIDPolicyAgent):
     EVAL_KEYS = frozenset({"device"})
 
     def build(self, spec: dict[str, Any]) -> None:
+        if self.config["ood_penalty"] not in ("live", "inert"):
+            raise AgentError(f"agent {self.name!r}: ood_penalty must be live or inert, got "
+                             f"{self.config['ood_penalty']!r}")
         self.net = CPQNet(spec["obs_dim"], spec["act_dim"], len(spec["tasks"]), spec["thresholds"], self.config)
 
     def fit(self, data: TrainingData, checkpoint_dir: Path | None = None) -> None:
@@ -219,7 +226,9 @@ class MTCPQAgent(TaskIDPolicyAgent):
                 kl = gaussian_kl(mean, std).reshape(samples, n_tasks, per_task).transpose(0, 1)
                 level = torch.quantile(kl.reshape(n_tasks, -1), c["ood_quantile"], dim=1)
                 ood = kl >= level[:, None, None]  # (tasks, n, per_task)
-            qc_ood = net.cost_critic(s_rep, ids_rep, sampled.reshape(-1, a.shape[1]))
+            with torch.no_grad() if c["ood_penalty"] == "inert" else contextlib.nullcontext():
+                ood_critic = net.cost_critic_target if c["ood_penalty"] == "inert" else net.cost_critic
+                qc_ood = ood_critic(s_rep, ids_rep, sampled.reshape(-1, a.shape[1]))
             qc_ood = qc_ood.reshape(-1, samples, n_tasks, per_task).transpose(1, 2).flatten(2)
             td_c, penalty, ood_value = cost_critic_loss(net.cost_critic(s, ids, a), y_c, qc_ood, ood.flatten(1),
                                                         net.alpha, ood_threshold)

@@ -330,7 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="quick", help="run preset: tiny, quick, cpu, paper")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE", help="agent config override")
     p.add_argument("--config-file", help="JSON object of agent config overrides")
-    p.add_argument("--tasks", help="evaluate on a subset: a split or comma-separated task names")
+    p.add_argument("--tasks", help="train and evaluate on a subset (its models kept apart from the full "
+                                   "protocol's): a split or comma-separated task names")
     p.add_argument("--seeds", type=int, help="training seeds (default: the preset's)")
     p.add_argument("--episodes", type=int, help="evaluation episodes per task and threshold (default: the preset's)")
     p.add_argument("--out", help="run folder (default runs/<preset>)")

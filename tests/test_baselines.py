@@ -15,7 +15,7 @@ from mtsafe_agents.mtcoptidice import optimal_correction, soft_chi, soft_chi_pri
 from mtsafe_agents.mtcpq import cost_critic_loss, dual_step
 from mtsafe_bench.datasets import build
 from mtsafe_bench.eval import registry
-from mtsafe_bench.eval.agent import TaskContext, TrainingData
+from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.runner import task_contexts
 from mtsafe_bench.sim.tasks import TASKS
@@ -81,6 +81,25 @@ def test_cpq_ood_penalty_raises_the_cost_critic_on_ood_actions_only():
     assert alpha.item() == 0.0  # far above: alpha falls, projected onto [0, alpha_max]
     dual_step(alpha, torch.tensor([-50.0]), torch.tensor([5.0]), 0.1, 1.0)
     assert alpha.item() == 1.0
+
+
+def test_cpq_inert_penalty_trains_the_cost_critic_as_if_alpha_were_zero(agent_data):
+    """OSRL's reading (`ood_penalty: inert`): alpha moves, the cost critic never feels it."""
+    data = training_data()
+
+    def cost_critic(**config):
+        agent = registry.get_agent("mtcpq").create(preset="tiny", config={"steps": 20, **config})
+        agent.fit(data)
+        return agent, torch.cat([p.detach().flatten() for p in agent.net.cost_critic.parameters()])
+
+    inert, inert_weights = cost_critic(ood_penalty="inert")
+    _, no_alpha_weights = cost_critic(alpha_max=0.0)
+    _, live_weights = cost_critic()
+    assert max(h["alpha"] for h in inert.history) > 0  # the dual variable did move
+    assert torch.equal(inert_weights, no_alpha_weights)
+    assert not torch.equal(inert_weights, live_weights)
+    with pytest.raises(AgentError, match="ood_penalty"):
+        registry.get_agent("mtcpq").create(preset="tiny", config={"ood_penalty": "off"}).fit(data)
 
 
 # -- COptiDICE --------------------------------------------------------------------------------------

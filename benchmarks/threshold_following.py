@@ -1,0 +1,95 @@
+"""Does a trained agent follow its cost threshold without retraining? Measured on design episodes.
+
+    python benchmarks/threshold_following.py --agent cdcp --model M.pt [--thresholds 0,10,20,25,30,40]
+        [--episodes 6] [--tasks all] [--config eta_cost=1.0 ...] [--workers 2]
+
+The saved model `M.pt` acts at every threshold on the same episodes (paired: the same environment
+seeds at every threshold), numbered from DESIGN_EPISODES_FROM, so disjoint from the reported
+episodes (from 0), the training curves' (1000) and the tuning step's (2000): a design choice made
+on them never sees a reported episode. `--config` sets evaluation-only settings (`Agent.EVAL_KEYS`).
+Printed per threshold: the Mean (over tasks) cost with its 95% episode interval, the failure and
+arrival rates with Wilson intervals, the mean reward; then the paired least-squares slope of cost
+over the thresholds 20, 25, 30 (issue 26's target: at least 0.5, its interval above 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from mtsafe_bench.cli import _parse_config, _resolve_tasks
+from mtsafe_bench.common.parallel import parallel_map
+from mtsafe_bench.common.threads import limit_threads
+from mtsafe_bench.eval.evaluation import evaluate_episodes
+from mtsafe_bench.eval.protocols import get_protocol
+from mtsafe_bench.eval.registry import get_agent
+from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.report.stats import episode_interval, wilson_interval
+
+DESIGN_EPISODES_FROM = 3000
+SLOPE_THRESHOLDS = (20.0, 25.0, 30.0)
+
+
+def run_task(job: tuple) -> list[dict]:
+    agent_name, model, config, data_preset, task, thresholds, episodes = job
+    limit_threads(1)
+    agent = get_agent(agent_name).cls.load(Path(model))
+    agent.config.update(config)
+    contexts = task_contexts([task], get_protocol("standard"), data_preset, 25.0)
+    records: list[dict] = []
+    slots = [(t, DESIGN_EPISODES_FROM + e) for t in thresholds for e in range(episodes)]
+    evaluate_episodes(agent, contexts[task], slots, seed=0, on_episode=records.append)
+    return records
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agent", default="cdcp")
+    parser.add_argument("--model", required=True, help="a saved agent (models/<agent>-<hash>/<seed>/agent.pt)")
+    parser.add_argument("--data", default="cpu", help="the datasets' preset (expert prompts)")
+    parser.add_argument("--thresholds", default="0,10,20,25,30,40")
+    parser.add_argument("--episodes", type=int, default=6, help="per task and threshold")
+    parser.add_argument("--tasks", default="all")
+    parser.add_argument("--config", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    entry = get_agent(args.agent)
+    config = _parse_config(args.config, None)
+    unknown = sorted(set(config) - entry.cls.EVAL_KEYS)
+    if unknown:
+        parser.error(f"not evaluation-only settings of {args.agent}: {', '.join(unknown)}")
+    thresholds = [float(t) for t in args.thresholds.split(",")]
+    tasks = _resolve_tasks(args.tasks)
+    jobs = [(args.agent, args.model, config, args.data, task, thresholds, args.episodes) for task in tasks]
+    records = [r for part in parallel_map(run_task, jobs, workers=args.workers, desc="tasks") for r in part]
+
+    def cube(threshold: float, key: str) -> np.ndarray:
+        return np.array([[[float(r[key]) for r in sorted(records, key=lambda r: r["episode"])
+                           if r["task"] == task and r["threshold"] == threshold]] for task in tasks])
+
+    print(f"{args.agent} {config or ''}: {len(tasks)} tasks x {args.episodes} episodes per threshold")
+    print(f"{'threshold':>9s} {'cost':>7s} {'cost interval':>17s} {'failed':>22s} {'arrived':>22s} {'reward':>7s}")
+    for t in thresholds:
+        costs = cube(t, "cost")
+        low, high = episode_interval(costs)
+        part = [r for r in records if r["threshold"] == t]
+        failed = sum(r["crashed"] or r["off_road"] for r in part)
+        arrived = sum(r["arrived"] for r in part)
+        f_lo, f_hi = wilson_interval(failed, len(part))
+        a_lo, a_hi = wilson_interval(arrived, len(part))
+        print(f"{t:9g} {costs.mean():7.2f} [{low:6.2f}, {high:6.2f}] "
+              f"{failed / len(part):6.0%} [{f_lo:4.0%}, {f_hi:4.0%}]"
+              f"   {arrived / len(part):6.0%} [{a_lo:4.0%}, {a_hi:4.0%}] {np.mean([r['reward'] for r in part]):7.1f}")
+    if set(SLOPE_THRESHOLDS) <= set(thresholds):
+        x = np.array(SLOPE_THRESHOLDS)
+        weights = (x - x.mean()) / ((x - x.mean()) ** 2).sum()
+        slopes = sum(w * cube(t, "cost") for w, t in zip(weights, SLOPE_THRESHOLDS, strict=True))
+        low, high = episode_interval(slopes)
+        print(f"paired slope of cost over thresholds 20-30: {slopes.mean():.3f} [{low:.3f}, {high:.3f}] "
+              "(target >= 0.5, interval above 0)")
+
+
+if __name__ == "__main__":
+    main()
