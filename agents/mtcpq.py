@@ -4,7 +4,8 @@ embedding concatenated to the observation of every network (the paper's "Baselin
 - A CVAE of the behaviour actions given (state, task) flags out-of-distribution actions: among the
   actions sampled from the policy, those whose latent KL is above the task's `ood_quantile`.
 - The cost critic ensemble is fitted to its Bellman target and pushed up on those OOD actions with a
-  dual variable alpha per task, until they exceed `ood_threshold_scale` x the per-step threshold.
+  dual variable alpha per task, until they exceed `ood_threshold_scale` x the per-step threshold
+  (`ood_penalty: inert`: OSRL's code, where the penalty never reaches the critic; docs/agents.md).
 - The reward critic's backup and the actor's objective count Q_r only where the cost critic is
   within the per-step threshold (`mtsafe_agents.common.baselines.discounted_budget`, one per task).
 - Soft target updates of both critic ensembles. Equations and deviations: docs/agents.md.
@@ -12,10 +13,9 @@ embedding concatenated to the observation of every network (the paper's "Baselin
 
 from __future__ import annotations
 
-import contextlib
 import copy
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -226,7 +226,7 @@ class MTCPQAgent(TaskIDPolicyAgent):
                 kl = gaussian_kl(mean, std).reshape(samples, n_tasks, per_task).transpose(0, 1)
                 level = torch.quantile(kl.reshape(n_tasks, -1), c["ood_quantile"], dim=1)
                 ood = kl >= level[:, None, None]  # (tasks, n, per_task)
-            with torch.no_grad() if c["ood_penalty"] == "inert" else contextlib.nullcontext():
+            with torch.no_grad() if c["ood_penalty"] == "inert" else nullcontext():
                 ood_critic = net.cost_critic_target if c["ood_penalty"] == "inert" else net.cost_critic
                 qc_ood = ood_critic(s_rep, ids_rep, sampled.reshape(-1, a.shape[1]))
             qc_ood = qc_ood.reshape(-1, samples, n_tasks, per_task).transpose(1, 2).flatten(2)
