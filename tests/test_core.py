@@ -202,7 +202,8 @@ def test_lane_changes_match_highway_env_mobil(task):
         acting = [not v.crashed for v in traffic]
         road.positions()
         road._change_lanes(arrays, every, traffic, acting, [v.target_lane_index for v in traffic], points,
-                           np.array([e.heading for e in entities]), np.array([e.speed for e in entities]))
+                           np.array([e.heading for e in entities]), np.array([e.speed for e in entities]),
+                           [arrays.table.index[v.lane_index] for v in road.vehicles])
         assert [(v.target_lane_index, v.timer) for v in traffic] == expected
         decided += sum(acting)
         changes += sum(target != b[0] for (target, _), b in zip(expected, before, strict=True))

@@ -281,24 +281,26 @@ class SpatialRoad(Road):
         entities = self._entities()
         headings = np.array([e.heading for e in entities], dtype=np.float64)
         speeds = np.array([e.speed for e in entities], dtype=np.float64)
-        self._change_lanes(arrays, every, traffic, acting, before, points, headings, speeds)
+        lanes = [index[v.lane_index] for v in self.vehicles]
+        self._change_lanes(arrays, every, traffic, acting, before, points, headings, speeds, lanes)
         params = np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
                             v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
                             v.MAX_STEERING_ANGLE] for v in moving], dtype=np.float64)
         search = arrays.search
         steering, acceleration = traffic_actions(
             arrays.table.rows, search.start, search.lanes, search.offsets, points, headings, speeds, self._searchable,
-            np.array(rows, dtype=np.int64), np.array([index[v.lane_index] for v in moving], dtype=np.int64),
+            np.array(rows, dtype=np.int64), np.array([lanes[i] for i in rows], dtype=np.int64),
             np.array([index[v.target_lane_index] for v in moving], dtype=np.int64), params)
         for vehicle, steer, accelerate in zip(moving, steering.tolist(), acceleration.tolist(), strict=True):
             vehicle.action = {"steering": steer, "acceleration": accelerate}
 
     def _change_lanes(self, arrays: RoadArrays, every: list[int], traffic: list, acting: list[bool],
-                      before: list[LaneIndex], points: np.ndarray, headings: np.ndarray, speeds: np.ndarray) -> None:
+                      before: list[LaneIndex], points: np.ndarray, headings: np.ndarray, speeds: np.ndarray,
+                      lanes: list[int]) -> None:
         """Every acting traffic vehicle's `change_lane_policy`: the trivial cases here (heading for
         the next road; no lane change under way and none due; due, but no lane beside), the others
         in one compiled call (`sim.core.mobil`). `before` holds the target lanes from before
-        `follow_road`."""
+        `follow_road`, `lanes` every vehicle's lane row."""
         index, beside = arrays.table.index, arrays.beside
         deciding = [False] * len(traffic)
         for n, v in enumerate(traffic):
@@ -308,7 +310,7 @@ class SpatialRoad(Road):
                 # abort the change if another car is changing into the same lane?
                 deciding[n] = v.lane_index[:2] == v.target_lane_index[:2]
             elif v.timer > v.LANE_CHANGE_DELAY:
-                if beside[index[v.lane_index]]:
+                if beside[lanes[every[n]]]:
                     deciding[n] = True
                 else:
                     v.timer = 0.0  # due, but no lane to change into: the timer restarts
@@ -324,7 +326,7 @@ class SpatialRoad(Road):
             params[n] = (v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED, v.TIME_WANTED,
                          v.POLITENESS, v.LANE_CHANGE_DELAY, v.LANE_CHANGE_MIN_ACC_GAIN,
                          v.LANE_CHANGE_MAX_BRAKING_IMPOSED)
-        lanes = np.array([index[v.lane_index] for v in self.vehicles] + [0] * len(self.objects), dtype=np.int64)
+        entity_lanes = np.array(lanes + [0] * len(self.objects), dtype=np.int64)  # an obstacle's is never read
         target_speeds = np.array([getattr(v, "target_speed", 0.0) for v in self.vehicles] + [0.0] * len(self.objects),
                                  dtype=np.float64)
         targets = np.array([index[key] for key in before], dtype=np.int64)
@@ -332,8 +334,8 @@ class SpatialRoad(Road):
         timers = np.array([v.timer for v in traffic], dtype=np.float64)
         search = arrays.search
         lane_changes(arrays.table.rows, arrays.road, arrays.lane_id, arrays.side, search.start, search.lanes,
-                     search.offsets, points, headings, speeds, self._searchable, target_speeds, lanes,
-                     np.arange(len(lanes)) < len(self.vehicles), np.array(every, dtype=np.int64),
+                     search.offsets, points, headings, speeds, self._searchable, target_speeds, entity_lanes,
+                     np.arange(len(entity_lanes)) < len(self.vehicles), np.array(every, dtype=np.int64),
                      np.array(deciding, dtype=bool), targets, followed, timers, route_lanes, params)
         keys = arrays.table.keys
         for n in chosen:

@@ -10,8 +10,6 @@ speed (0 for a vehicle without one: the ego) and lane.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from highway_env.road.road import RoadNetwork
 from numba import njit
@@ -26,7 +24,7 @@ from mtsafe_bench.sim.core.lanes import (
     local_coordinates,
 )
 from mtsafe_bench.sim.core.search import neighbours_of
-from mtsafe_bench.sim.core.substep import idm_behind
+from mtsafe_bench.sim.core.substep import gap_and_closing, idm_behind
 
 # columns of `lane_changes`' parameters, one row per traffic vehicle
 DELTA, ACC_MAX_COMFORT, ACC_MIN_COMFORT, DISTANCE_WANTED, TIME_WANTED = range(5)
@@ -125,11 +123,7 @@ def lane_changes(rows: np.ndarray, road: np.ndarray, lane_id: np.ndarray, side: 
                     j = traffic[m]
                     if m == n or entity_lanes[j] == target or targets[m] != target:
                         continue
-                    d = (local_coordinates(rows, lane, points[j, 0], points[j, 1])[0]
-                         - local_coordinates(rows, lane, points[i, 0], points[i, 1])[0])
-                    c, s = math.cos(headings[i]), math.sin(headings[i])
-                    dv = ((speeds[i] * c - speeds[j] * math.cos(headings[j])) * c
-                          + (speeds[i] * s - speeds[j] * math.sin(headings[j])) * s)
+                    d, dv = gap_and_closing(rows, lane, i, j, points, headings, speeds)
                     if 0 < d < desired_gap(speeds[i], dv, p[DISTANCE_WANTED], p[TIME_WANTED], p[ACC_MAX_COMFORT],
                                            p[ACC_MIN_COMFORT]):
                         targets[n] = lane

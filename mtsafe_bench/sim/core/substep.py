@@ -63,6 +63,19 @@ def steering_control(rows: np.ndarray, lane: int, x: float, y: float, heading: f
 
 
 @njit(cache=True)
+def gap_and_closing(rows: np.ndarray, lane: int, i: int, j: int, points: np.ndarray, headings: np.ndarray,
+                    speeds: np.ndarray) -> tuple[float, float]:
+    """Object j's distance ahead of object i along `lane` (`lane_distance_to`) and their closing
+    speed, (v_i - v_j) projected on i's heading (`desired_gap`'s dv)."""
+    gap = (local_coordinates(rows, lane, points[j, 0], points[j, 1])[0]
+           - local_coordinates(rows, lane, points[i, 0], points[i, 1])[0])
+    c, s = math.cos(headings[i]), math.sin(headings[i])
+    dv = ((speeds[i] * c - speeds[j] * math.cos(headings[j])) * c
+          + (speeds[i] * s - speeds[j] * math.sin(headings[j])) * s)
+    return gap, dv
+
+
+@njit(cache=True)
 def idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndarray, headings: np.ndarray,
                speeds: np.ndarray, target_speed: float, p: np.ndarray) -> float:
     """IDM of object i behind `front` (-1: none); the gap is measured along `lane` (i's current
@@ -70,11 +83,7 @@ def idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndarr
     vehicle whose model it is: in MOBIL, not always i's)."""
     gap = dv = 0.0
     if front >= 0:
-        gap = (local_coordinates(rows, lane, points[front, 0], points[front, 1])[0]
-               - local_coordinates(rows, lane, points[i, 0], points[i, 1])[0])
-        c, s = math.cos(headings[i]), math.sin(headings[i])
-        dv = ((speeds[i] * c - speeds[front] * math.cos(headings[front])) * c
-              + (speeds[i] * s - speeds[front] * math.sin(headings[front])) * s)
+        gap, dv = gap_and_closing(rows, lane, i, front, points, headings, speeds)
     return idm_acceleration(speeds[i], target_speed, rows[lane, SPEED_LIMIT], p[0], p[1], p[2], p[3], p[4],
                             front >= 0, gap, dv)
 
