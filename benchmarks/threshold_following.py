@@ -26,7 +26,7 @@ from mtsafe_bench.eval.evaluation import evaluate_episodes
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
 from mtsafe_bench.eval.runner import task_contexts
-from mtsafe_bench.report.stats import episode_interval, wilson_interval
+from mtsafe_bench.report.stats import episode_interval, slope_weights, wilson_interval
 
 DESIGN_EPISODES_FROM = 3000
 SLOPE_THRESHOLDS = (20.0, 25.0, 30.0)
@@ -83,8 +83,7 @@ def main() -> None:
               f"{failed / len(part):6.0%} [{f_lo:4.0%}, {f_hi:4.0%}]"
               f"   {arrived / len(part):6.0%} [{a_lo:4.0%}, {a_hi:4.0%}] {np.mean([r['reward'] for r in part]):7.1f}")
     if set(SLOPE_THRESHOLDS) <= set(thresholds):
-        x = np.array(SLOPE_THRESHOLDS)
-        weights = (x - x.mean()) / ((x - x.mean()) ** 2).sum()
+        weights = slope_weights(SLOPE_THRESHOLDS)
         slopes = sum(w * cube(t, "cost") for w, t in zip(weights, SLOPE_THRESHOLDS, strict=True))
         low, high = episode_interval(slopes)
         print(f"paired slope of cost over thresholds 20-30: {slopes.mean():.3f} [{low:.3f}, {high:.3f}] "

@@ -90,6 +90,13 @@ def seed_interval(cube: np.ndarray, statistic: str = "mean", seed: int = 0) -> t
     return float(low), float(high)
 
 
+def slope_weights(x: Sequence[float]) -> np.ndarray:
+    """Weights w with sum(w_i y_i) the least-squares slope of y over x: a paired slope per episode
+    is then a weighted sum of its measures at each x."""
+    x = np.asarray(x, dtype=float)
+    return (x - x.mean()) / ((x - x.mean()) ** 2).sum()
+
+
 def verdict(low: float, high: float, boundary: float, above: bool) -> str:
     """Whether the claim "the quantity is above `boundary`" (`above`) or "below or at it" holds:
     yes or no when the interval lies on one side, undecided when it straddles it or is unknown."""

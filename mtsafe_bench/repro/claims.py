@@ -30,6 +30,7 @@ from mtsafe_bench.report.stats import (
     episode_interval,
     episodes_to_decide,
     seed_interval,
+    slope_weights,
     verdict,
 )
 from mtsafe_bench.repro.experiments import TABLE_AGENTS
@@ -156,7 +157,7 @@ class Results:
     def slope(self, experiment: str, agent: str, measure: str, thresholds: Sequence[float]) -> Estimate:
         """Paired least-squares slope of `measure` over `thresholds`, episode by episode."""
         x = np.asarray(thresholds, dtype=float)
-        weights = (x - x.mean()) / ((x - x.mean()) ** 2).sum()
+        weights = slope_weights(x)
         parts = [self.episodes(experiment, agent, t)[[*PAIR_KEY, measure]].rename(columns={measure: str(i)})
                  for i, t in enumerate(x)]
         joined = parts[0]
