@@ -5,7 +5,8 @@
 For each agent, two fits of the same seed on the same data (the `--data` preset's datasets of the
 seen tasks): one in float32, one with every training step inside
 `torch.autocast("cpu", dtype=torch.bfloat16)` (matrix products in bfloat16, on AMX where the CPU has
-it; weights, optimiser and losses stay float32). Printed per agent: seconds per step of each, their
+it; weights, optimiser and losses stay float32). Printed per agent: seconds per step of each (the
+whole fit over its steps, its few seconds of setup included), their
 ratio (issue 26 keeps bfloat16 if it is >= 1.5x), and the mean training loss over the last fifth of
 the steps of each (quality: bfloat16 should reach the same loss).
 """
