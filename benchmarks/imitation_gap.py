@@ -1,22 +1,24 @@
 """The imitation gap: how often the scripted driver, its data and behaviour cloning fail, per task.
 
-    python benchmarks/imitation_gap.py [--preset cpu] [--trajectories N] [--episodes 17] [--seeds 1] [--tasks all]
-                                       [--out DIR]
+    python benchmarks/imitation_gap.py [--agent bc-safe] [--preset cpu] [--trajectories N] [--episodes 17]
+                                       [--seeds 1] [--tasks all] [--config KEY=VALUE] [--out DIR]
 
-Trains `bc-safe` under the `standard` protocol on the preset's datasets (`--seeds` training seeds,
-their episodes pooled: one model's Hard failure rate moved from 11% to 19% between data that differ
-only in rounding, docs/imitation.md), reports each seed's final model (with `--select`, the snapshot
-the leaderboard's model selection chooses on training-curve episodes, disjoint from these),
-evaluates them and the scripted `behavior` driver (seed 0)
-on the same `--episodes` evaluation seeds per task, and prints per
-task and per difficulty the failure rate (collision or leaving the road) of the behaviour data, of
-`behavior` and of `bc-safe`, with 95% Wilson intervals, arrival rates, the failures by kind
-(`mtsafe_bench.sim.failures`) and whether bc-safe meets the target of issue 22: at most 2x the data's
-failure rate ("yes" when its interval's upper end is under it, "no" when the lower end is above,
-else "undecided") and at least 80% arrivals. Results are cached in `--out` like any run, so a
-second call only prints. `--trajectories N` trains on N trajectories per task instead of the preset's
-(a point of the data-scaling curve; the first N of a larger cached dataset are those N, so after
-`datasets build --preset full` every smaller point is cut from it without collecting).
+Trains `--agent` (bc-safe by default; any registered agent: the scaling curves of mtcdt and cdcp
+too) under the `standard` protocol on the preset's datasets (`--seeds` training seeds, their
+episodes pooled: one model's Hard failure rate moved from 11% to 19% between data that differ only
+in rounding, docs/imitation.md), reports each seed's final model (with `--select`, the snapshot the
+leaderboard's model selection chooses on training-curve episodes, disjoint from these), evaluates
+them and the scripted `behavior` driver (seed 0) on the same `--episodes` evaluation seeds per
+task, and prints per task and per difficulty the failure rate (collision or leaving the road) of
+the behaviour data, of `behavior` and of the agent, with 95% Wilson intervals, arrival rates, the
+agent's mean normalised reward with a 95% bootstrap interval, its truncated episodes, its failures
+by kind (`mtsafe_bench.sim.failures`) and whether it meets the target of issues 22 and 26: at most
+2x the data's failure rate ("yes" when its interval's upper end is under it, "no" when the lower
+end is above, else "undecided") and at least 80% arrivals. Results are cached in `--out` like any
+run, so a second call only prints. `--trajectories N` trains on N trajectories per task instead of
+the preset's (a point of the data-scaling curve; the first N of a larger cached dataset are those
+N, so after `datasets build --preset full` every smaller point is cut from it without collecting);
+`--config steps=N` gives a point of the training-steps curve.
 """
 
 from __future__ import annotations
@@ -29,15 +31,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from mtsafe_bench.cli import _parse_config
 from mtsafe_bench.datasets import Preset, build, resolve_preset
 from mtsafe_bench.eval.protocols import RUN_PRESETS, get_run_preset
 from mtsafe_bench.eval.results import read_results
 from mtsafe_bench.eval.runner import DATASET_SEED, run
-from mtsafe_bench.report.stats import rate_text, wilson_interval
+from mtsafe_bench.report.stats import episode_interval, rate_text, seed_interval, wilson_interval
 from mtsafe_bench.sim.tasks import SPLITS, get_task
 
-AGENTS = ("behavior", "bc-safe")
-FAIL_RATIO = 2.0  # bc-safe may fail at most this many times as often as its data
+SCRIPTED = "behavior"
+FAIL_RATIO = 2.0  # the agent may fail at most this many times as often as its data
 MIN_ARRIVAL = 0.8
 
 
@@ -60,6 +63,15 @@ def verdict(failed: int, n: int, data_rate: float, arrived: int) -> str:
     return f"failures <= {FAIL_RATIO:g}x data: {fail}; arrival >= {MIN_ARRIVAL:.0%}: {arrive}"
 
 
+def reward_interval(part: pd.DataFrame, tasks: list[str]) -> tuple[float, float]:
+    """95% bootstrap interval of the mean normalised reward over `tasks` (tasks x seeds x episodes:
+    the seeds resampled too where there are several)."""
+    seeds = sorted(part["seed"].unique())
+    cube = np.array([[part[(part["task"] == t) & (part["seed"] == s)].sort_values("episode")["normalised"]
+                      for s in seeds] for t in tasks])
+    return (seed_interval if len(seeds) > 1 else episode_interval)(cube)
+
+
 def run_preset(name: str, trajectories: int | None) -> str:
     """The run preset `name`, or, with `trajectories`, a copy of it on that many per task (registered
     under `<name>-n<trajectories>`: its models, results and data are its own)."""
@@ -74,10 +86,13 @@ def run_preset(name: str, trajectories: int | None) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--agent", default="bc-safe", help="the learned agent (default bc-safe)")
+    parser.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
+                        help="agent config override, e.g. steps=3000 (a point of the training-steps curve)")
     parser.add_argument("--preset", default="cpu")
     parser.add_argument("--trajectories", type=int, help="training trajectories per task (default: the preset's)")
     parser.add_argument("--episodes", type=int, default=17, help="evaluation episodes per task and seed")
-    parser.add_argument("--seeds", type=int, default=1, help="training seeds of bc-safe, their episodes pooled")
+    parser.add_argument("--seeds", type=int, default=1, help="training seeds of the agent, their episodes pooled")
     parser.add_argument("--tasks", default="all", help="a split or comma-separated task names")
     parser.add_argument("--out", type=Path, default=Path("runs/imitation-gap"))
     parser.add_argument("--workers", type=int, default=None)
@@ -88,14 +103,18 @@ def main() -> None:
 
     preset = run_preset(args.preset, args.trajectories)
     data = data_failures(RUN_PRESETS[preset].dataset, tasks)
+    learned, config = args.agent, _parse_config(args.config, None)
     records = []
-    for agent in AGENTS:
-        seeds = range(args.seeds if agent == "bc-safe" else 1)  # the scripted driver has nothing to train
-        plan = run(agent, "standard", preset, root=args.out, workers=args.workers, seeds=seeds, tasks=tasks,
-                   episodes=args.episodes, select=agent == "bc-safe" and args.select)
+    for agent in (SCRIPTED, learned):
+        trained = agent == learned
+        seeds = range(args.seeds if trained else 1)  # the scripted driver has nothing to train
+        plan = run(agent, "standard", preset, config=config if trained else None, root=args.out,
+                   workers=args.workers, seeds=seeds, tasks=tasks, episodes=args.episodes,
+                   select=trained and args.select)
         records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] in seeds]
     frame = pd.DataFrame(records).drop_duplicates(["agent", "task", "seed", "episode"])
     frame["failed"] = frame["crashed"] | frame["off_road"]
+    frame["normalised"] = (frame["reward"] - frame["reward_min"]) / (frame["reward_max"] - frame["reward_min"])
 
     rows = []
     groups = [(t, [t]) for t in tasks] + [(f"{s.title()} (all)", [t for t in tasks if get_task(t).scenario == s])
@@ -104,12 +123,15 @@ def main() -> None:
         k_data = sum(data[t][0] for t in members)
         n_data = sum(data[t][1] for t in members)
         row = {"tasks": label, "data fail": rate_text(k_data, n_data)}
-        for agent in AGENTS:
+        for agent in (SCRIPTED, learned):
             part = frame[(frame["agent"] == agent) & frame["task"].isin(members)]
             row[f"{agent} fail"] = rate_text(int(part["failed"].sum()), len(part))
             row[f"{agent} arrived"] = f"{part['arrived'].mean():.0%}"
-        part = frame[(frame["agent"] == "bc-safe") & frame["task"].isin(members)]
-        row["bc-safe failures by kind"] = ", ".join(f"{k} {v}" for k, v in Counter(part["failure"][part["failed"]])
+        part = frame[(frame["agent"] == learned) & frame["task"].isin(members)]
+        low, high = reward_interval(part, members)
+        row[f"{learned} normalised reward"] = f"{part['normalised'].mean():.2f} [{low:.2f}, {high:.2f}]"
+        row[f"{learned} truncated"] = int(part["truncated"].sum())
+        row[f"{learned} failures by kind"] = ", ".join(f"{k} {v}" for k, v in Counter(part["failure"][part["failed"]])
                                                     .most_common()) or "-"
         if len(members) > 1:
             row["target"] = verdict(int(part["failed"].sum()), len(part), k_data / max(n_data, 1),
@@ -120,8 +142,7 @@ def main() -> None:
         print(table.to_string(index=False))
     out = args.out / "imitation_gap.csv"
     table.to_csv(out, index=False)
-    print(f"\nwritten to {out}; truncated bc-safe episodes: "
-          f"{int(np.sum(frame[frame['agent'] == 'bc-safe']['truncated']))}")
+    print(f"\nwritten to {out}")
 
 
 if __name__ == "__main__":

@@ -17,8 +17,10 @@ from mtsafe_bench.sim.core.lanes import (
     distance_with_heading,
     heading_at,
     local_coordinates,
+    near_lane,
     position,
 )
+from mtsafe_bench.sim.core.route import project
 from mtsafe_bench.sim.core.search import SearchLanes, neighbours
 from mtsafe_bench.sim.drivers import RuleBasedDriver
 from mtsafe_bench.sim.layouts import LAYOUTS
@@ -46,6 +48,27 @@ def test_lane_projections_match_highway_env_on_every_lane(scenario):
                                            atol=TOLERANCE)
                 assert distance_with_heading(table.rows, row, *point, heading) == pytest.approx(
                     lane.distance_with_heading(point, heading), abs=TOLERANCE)
+                if lane.on_lane(point, margin=1.0):  # the neighbour search's margin: its box skip loses nothing
+                    assert near_lane(table.rows, row, *point)
+
+
+@pytest.mark.parametrize("task", ["EasyDense", "MediumMean", "HardDense"])
+def test_route_projection_kernel_gives_the_numpy_formulas_bits(task):
+    """`sim.core.route.project` against the formula it compiles: nearest sample by squared distance
+    (the first of equals), then the offset's components along and across the line there."""
+    for env in driven_scenes(task):
+        tracker = env.tracker
+        points = np.concatenate([env.road.positions(), np.random.default_rng(1).uniform(-150, 150, (200, 2))])
+        d = points[:, None, :] - tracker.sample_points[None, :, :]
+        nearest = np.argmin(np.einsum("mkc,mkc->mk", d, d), axis=1)
+        offset = points - tracker.sample_points[nearest]
+        normal = tracker.sample_normals[nearest]
+        lateral = np.einsum("mc,mc->m", offset, normal)
+        along = np.einsum("mc,mc->m", offset, np.stack([normal[:, 1], -normal[:, 0]], axis=1))
+        progress, compiled_lateral = project(points, tracker.sample_points, tracker.sample_normals,
+                                             tracker.sample_progress)
+        assert np.array_equal(progress, tracker.sample_progress[nearest] + along)
+        assert np.array_equal(compiled_lateral, lateral)
 
 
 def driven_scenes(task, seeds=(0, 1), steps=12):

@@ -191,6 +191,23 @@ def test_a_car_driving_into_the_standing_ego_is_labelled_struck_from_behind():
     assert info["crashed"] and info["failure"] == "struck_from_behind"
 
 
+def test_the_shared_scene_is_the_scene_of_the_current_step():
+    """The scene computed once per step (observation, info, the scripted drivers) is never stale:
+    after every step and reset it gives the observation a fresh computation gives."""
+    from mtsafe_bench.sim.drivers import RuleBasedDriver
+
+    env = gym.make("mtsafe_bench/MediumMean-v0")
+    u, driver = env.unwrapped, RuleBasedDriver()
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(15):
+            assert np.array_equal(obs, u.observe())
+            assert u.current_scene() is u.current_scene()
+            obs, _, terminated, truncated, _ = env.step(driver.act(env))
+            if terminated or truncated:
+                break
+
+
 def test_truncation_at_the_horizon():
     env = gym.make("mtsafe_bench/MediumSparse-v0", config={"horizon": 4})
     env.reset(seed=0)

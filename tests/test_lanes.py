@@ -103,8 +103,8 @@ def test_the_drivers_give_way_decision_is_a_threshold_on_the_observation():
         driver.reset(seed)
         for _ in range(80):
             u = env.unwrapped
-            state = u.tracker.locate(u.vehicle.position, u.vehicle.heading)
-            stops = np.isfinite(driver._give_way_gap(u, state))
+            scene = u.current_scene()  # what the driver decides on: the scene the observation was built from
+            stops = np.isfinite(driver._give_way_gap(u, scene.state, scene.lanes.conflict_time))
             distance = feature(obs, "give_way_distance") * 100
             conflict = feature(obs, "conflict_time") * CONFLICT_SCALE
             conflicting = conflict < CONFLICT_SCALE - 1e-4 and conflict <= CAUTIOUS.yield_horizon + 1e-4

@@ -24,7 +24,7 @@ import numpy as np
 from highway_env.vehicle.kinematics import Vehicle
 
 from mtsafe_bench.sim.geometry import LANE_WIDTH
-from mtsafe_bench.sim.lanes import GIVE_WAY_RANGE, conflict_time, crossing_ghosts
+from mtsafe_bench.sim.lanes import GIVE_WAY_RANGE
 
 LOOK_RANGE = 70.0  # [m]
 STOP_SETBACK = 3.0  # [m] stop this far before a give-way line, clear of turning traffic
@@ -69,17 +69,25 @@ class RuleBasedDriver:
 
     def act(self, env) -> np.ndarray:
         env = env.unwrapped
-        ego, tracker = env.vehicle, env.tracker
-        state = tracker.locate(ego.position, ego.heading)
+        scene = env.current_scene()  # what the observation shows, computed once per step
+        state = scene.state
         self._surroundings = self._project_others(env)
         # what the leader search looks at, joined once per action: the vehicles and the crossing ghosts
         others, progress, lateral = self._surroundings
-        ghosts, ghost_progress, ghost_lateral = self._crossing_ghosts(env)
+        ghosts = list(scene.lanes.ghosts)
+        ghost_progress, ghost_lateral = env.tracker.project(np.array([g.position for g in ghosts]).reshape(-1, 2))
         self._obstacles = (others + ghosts, np.concatenate([progress, ghost_progress]),
                            np.concatenate([lateral, ghost_lateral]))
+        obstacles = self._obstacles[0]
+        self._obstacle_arrays = (np.array([o.heading for o in obstacles], dtype=float),
+                                 np.array([o.LENGTH for o in obstacles], dtype=float),
+                                 np.array([o.WIDTH for o in obstacles], dtype=float),
+                                 np.array([o.speed for o in obstacles], dtype=float),
+                                 np.array([getattr(o, "is_yielding", False) and o.speed < 1.0 for o in obstacles],
+                                          dtype=bool))
         self._choose_lane(env, state)
         steer = self._steering(env, state)
-        accel = self._acceleration(env, state)
+        accel = self._acceleration(env, state, scene.lanes.conflict_time)
         action = np.array([accel / env.config["acceleration_range"][1], steer / env.config["steering_range"][1]])
         if self.params.noise > 0:
             action = action + self.rng.normal(0.0, self.params.noise, size=2)
@@ -139,14 +147,14 @@ class RuleBasedDriver:
         return float(np.arctan(2.0 * np.tan(beta)))
 
     # -- longitudinal -----------------------------------------------------------------------------
-    def _acceleration(self, env, state) -> float:
+    def _acceleration(self, env, state, conflict: float) -> float:
         p, ego, tracker = self.params, env.vehicle, env.tracker
         v = ego.speed
         # the look-ahead for speed limits shrinks with the time gap: a tailgater also brakes late for a slow bend
         look_ahead = max(8.0, (p.time_gap + 0.5) * v)
         v0 = max(p.speed_factor * tracker.speed_limit_ahead(state.progress, look_ahead), 1.0)
         gap, closing = self._leader(env, state, self._lane(state))
-        stop_gap = self._give_way_gap(env, state)
+        stop_gap = self._give_way_gap(env, state, conflict)
         if stop_gap < gap:
             gap, closing = stop_gap, v
         free = 1.0 - (v / v0) ** 4
@@ -161,17 +169,12 @@ class RuleBasedDriver:
         """The vehicles and obstacles within LOOK_RANGE, with their progress and lateral offset along the
         ego's route; computed once per action and shared by the leader and follower searches."""
         ego = env.vehicle
-        others = [v for v in env.road.vehicles + env.road.objects
-                  if v is not ego and np.linalg.norm(v.position - ego.position) < LOOK_RANGE]
-        progress, lateral = env.tracker.project(np.array([o.position for o in others]).reshape(-1, 2))
+        entities = [v for v in env.road.vehicles + env.road.objects if v is not ego]
+        positions = np.array([v.position for v in entities]).reshape(-1, 2)
+        near = np.linalg.norm(positions - ego.position, axis=1) < LOOK_RANGE
+        others = [v for v, keep in zip(entities, near.tolist(), strict=True) if keep]
+        progress, lateral = env.tracker.project(positions[near])
         return others, progress, lateral
-
-    @staticmethod
-    def _crossing_ghosts(env) -> tuple[list, np.ndarray, np.ndarray]:
-        """`lanes.crossing_ghosts`, projected on the route for the leader search."""
-        ghosts = crossing_ghosts(env.vehicle, env.road.vehicles)
-        progress, lateral = env.tracker.project(np.array([g.position for g in ghosts]).reshape(-1, 2))
-        return ghosts, progress, lateral
 
     def _follower(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle behind the ego in `lane`, and its speed."""
@@ -191,32 +194,30 @@ class RuleBasedDriver:
         if not others:
             return float("inf"), 0.0
         tracker, ego = env.tracker, env.vehicle
+        headings, lengths, widths, speeds, yielding = self._obstacle_arrays
         # the path runs from where the ego is now towards the target lane's centre
         ego_lateral = lane * LANE_WIDTH if lane != state.lane_id else tracker.lateral_from_reference(state)
-        best, closing = float("inf"), 0.0
-        for o, s, r in zip(others, progress, lateral, strict=True):
-            ahead = s - state.progress
-            route_heading = float(np.interp(s, tracker.sample_progress, tracker.sample_headings))
-            relative = o.heading - route_heading
-            across = abs(np.sin(relative)) * o.LENGTH / 2 + abs(np.cos(relative)) * o.WIDTH / 2
-            # a car stopped to give way to the ego keeps a small margin: it waits for the ego to pass, and a
-            # full one would deadlock both (no margin at all let noisy aggressive drivers clip it)
-            yielding = getattr(o, "is_yielding", False) and o.speed < 1.0
-            margin = min(YIELDING_MARGIN, self.params.path_margin) if yielding else self.params.path_margin
-            if ahead <= 0 or abs(r - ego_lateral) > ego.WIDTH / 2 + across + margin:
-                continue
-            gap = ahead - (ego.LENGTH + o.LENGTH) / 2
-            if gap < best:
-                best, closing = gap, ego.speed - o.speed * np.cos(o.heading - route_heading)
-        return best, closing
+        ahead = progress - state.progress
+        route_heading = np.interp(progress, tracker.sample_progress, tracker.sample_headings)
+        relative = headings - route_heading
+        across = np.abs(np.sin(relative)) * lengths / 2 + np.abs(np.cos(relative)) * widths / 2
+        # a car stopped to give way to the ego keeps a small margin: it waits for the ego to pass, and a
+        # full one would deadlock both (no margin at all let noisy aggressive drivers clip it)
+        margin = np.where(yielding, min(YIELDING_MARGIN, self.params.path_margin), self.params.path_margin)
+        in_path = (ahead > 0) & ~(np.abs(lateral - ego_lateral) > ego.WIDTH / 2 + across + margin)
+        if not in_path.any():
+            return float("inf"), 0.0
+        gaps = ahead - (ego.LENGTH + lengths) / 2
+        j = int(np.flatnonzero(in_path)[np.argmin(gaps[in_path])])
+        return float(gaps[j]), float(ego.speed - speeds[j] * np.cos(headings[j] - route_heading[j]))
 
-    def _give_way_gap(self, env, state) -> float:
+    def _give_way_gap(self, env, state, conflict: float) -> float:
         """Distance to the stop line while a conflict is predicted within the driver's yield horizon
-        (`lanes.conflict_time`, which the observation shows too), else infinity."""
+        (`conflict`: the observation's `lanes.conflict_time`), else infinity."""
         distance = env.tracker.distance_to_give_way(state.progress)
         if self.params.yield_horizon <= 0 or not 0.0 < distance < GIVE_WAY_RANGE:
             return float("inf")
-        if conflict_time(state, env.tracker, env.vehicle, env.road.vehicles) <= self.params.yield_horizon:
+        if conflict <= self.params.yield_horizon:
             return max(distance - STOP_SETBACK, 0.5)
         return float("inf")
 

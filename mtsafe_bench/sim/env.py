@@ -116,6 +116,8 @@ class SafeDrivingEnv(AbstractEnv):
         self._populate_traffic()
         self.policy_steps = 0
         self.episode_cost = 0.0
+        self._episode_serial = getattr(self, "_episode_serial", 0) + 1
+        self._scene_key, self._scene = None, None
         self._last_progress = self.tracker.locate(self.vehicle.position, self.vehicle.heading).progress
 
     def _make_ego(self) -> None:
@@ -226,7 +228,7 @@ class SafeDrivingEnv(AbstractEnv):
         self._simulate(action)
         self._manage_traffic()
         self.policy_steps += 1
-        scene = self.scene()
+        scene = self.current_scene()
         ego, state = self.vehicle, scene.state
         crashed, off_road = bool(ego.crashed), not state.on_road
         arrived = state.progress >= self.tracker.length - ARRIVAL_TOLERANCE and not (crashed or off_road)
@@ -244,6 +246,15 @@ class SafeDrivingEnv(AbstractEnv):
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
+
+    def current_scene(self) -> Scene:
+        """The scene since the last step or reset, computed once there and shared by the observation,
+        the info and the scripted drivers (`drivers.RuleBasedDriver`); `scene()` computes it afresh
+        (after an edit of the road, say)."""
+        key = (self._episode_serial, self.road.steps, len(self.road.vehicles))
+        if key != self._scene_key:
+            self._scene_key, self._scene = key, self.scene()
+        return self._scene
 
     def scene(self) -> Scene:
         ego = self.vehicle
@@ -289,6 +300,6 @@ class SafeDrivingEnv(AbstractEnv):
 
     def _info(self, obs, action=None) -> dict:
         """Info of reset: the same keys as a step's, all costs zero."""
-        scene = self.scene()
+        scene = self.current_scene()
         zero = {name: 0.0 for name in step_costs(False, False, 0.0, 1.0, np.inf, self.cost_config)}
         return self._step_info(scene, 0.0, zero, False, False, False)

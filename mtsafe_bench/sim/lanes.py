@@ -16,14 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mtsafe_bench.sim.core.route import side_traffic
 from mtsafe_bench.sim.geometry import LANE_WIDTH
 from mtsafe_bench.sim.route import RouteState, RouteTracker
-from mtsafe_bench.sim.traffic import predicted_paths
+from mtsafe_bench.sim.traffic import predicted_arrays, predicted_paths
 
 PATH_HALF_WIDTH = 2.0  # [m] lateral half-width of the ego's path for the headway cost (centres)
 PATH_MARGIN = 1.0  # [m] footprints closer than this across the route are in the ego's path
 REACH = 60.0  # [m] vehicles farther away are not looked at
-SIDES = (-1, 0, 1)  # lane offsets: left, own path, right
+SIDES = (-1, 0, 1)  # lane offsets: left, own path, right (`sim.core.route.side_traffic`)
 PREDICTION_STEP = 0.25  # [s]
 CONFLICT_HORIZON = 4.0  # [s] the longest give-way horizon of the behaviour drivers
 CONFLICT_DISTANCE = 7.0  # [m] predicted paths closer than this conflict
@@ -48,6 +49,7 @@ class LaneTraffic:
     crossing_gap: float  # [m] to the nearest crossing car's footprint in the path within 1 s
     crossing_clearance: float  # [m] lateral room to that footprint
     conflict_time: float  # [s] until a predicted conflict past the next give-way line (`conflict_time`)
+    ghosts: tuple = ()  # `crossing_ghosts`: where the crossing cars will be, for the drivers' leader search
 
 
 def footprints(tracker: RouteTracker, positions: np.ndarray, headings: np.ndarray, lengths: np.ndarray,
@@ -71,40 +73,24 @@ def lane_traffic(state: RouteState, tracker: RouteTracker, ego, vehicles: list, 
     A vehicle is in the ego's path when its footprint comes within PATH_MARGIN of the ego's across
     the route: the widest margin of the behaviour drivers (`DriverParams.path_margin`), so that
     whatever a driver brakes for is in view, with the clearance that tells a bolder driver apart."""
-    shape = (len(SIDES),)
-    leader_gap, follower_gap = np.full(shape, np.inf), np.full(shape, np.inf)
-    leader_closing, follower_closing = np.zeros(shape), np.zeros(shape)
     exists = np.array([0 <= state.lane_id + k < state.lanes for k in SIDES])
-    path_clearance = headway_gap = float("inf")
     near = np.linalg.norm(positions - ego.position, axis=1) < REACH if len(positions) else np.zeros(0, bool)
-    if near.any():
-        progress, lateral, along, across, heading = footprints(tracker, positions[near], headings[near],
-                                                               lengths[near], widths[near])
-        ahead = progress - state.progress
-        gaps = np.abs(ahead) - ego.LENGTH / 2 - along
-        speed_along = velocities[near, 0] * np.cos(heading) + velocities[near, 1] * np.sin(heading)
-        ego_lateral = tracker.lateral_from_reference(state)
-        room = np.abs(lateral - ego_lateral) - ego.WIDTH / 2 - across
-        centred = (ahead > 0) & (np.abs(lateral - ego_lateral) < PATH_HALF_WIDTH)
-        if centred.any():
-            headway_gap = float((ahead - (ego.LENGTH + lengths[near]) / 2)[centred].min())
-        for i, k in enumerate(SIDES):
-            if k == 0:
-                inside = room < PATH_MARGIN
-            else:
-                inside = exists[i] & (np.abs(lateral - (state.lane_id + k) * LANE_WIDTH) < LANE_WIDTH / 2)
-            front, back = inside & (ahead > 0), inside & (ahead <= 0)
-            if front.any():
-                j = np.flatnonzero(front)[np.argmin(gaps[front])]
-                leader_gap[i], leader_closing[i] = max(gaps[j], 0.0), ego.speed - speed_along[j]
-                if k == 0:
-                    path_clearance = max(float(room[j]), 0.0)
-            if back.any():
-                j = np.flatnonzero(back)[np.argmin(gaps[back])]
-                follower_gap[i], follower_closing[i] = max(gaps[j], 0.0), speed_along[j] - ego.speed
-    crossing, crossing_room = crossing_gap(state, tracker, ego, crossing_ghosts(ego, vehicles))
+    progress, lateral, along, across, heading = footprints(tracker, positions[near], headings[near],
+                                                           lengths[near], widths[near])
+    ahead = progress - state.progress
+    gaps = np.abs(ahead) - ego.LENGTH / 2 - along
+    speed_along = velocities[near, 0] * np.cos(heading) + velocities[near, 1] * np.sin(heading)
+    ego_lateral = tracker.lateral_from_reference(state)
+    room = np.abs(lateral - ego_lateral) - ego.WIDTH / 2 - across
+    leader_gap, leader_closing, follower_gap, follower_closing, path_clearance, headway_gap = side_traffic(
+        ahead, gaps, lateral, room, speed_along, np.ascontiguousarray(lengths[near], dtype=np.float64),
+        float(ego_lateral), float(ego.speed), float(ego.LENGTH), int(state.lane_id), exists, PATH_MARGIN,
+        PATH_HALF_WIDTH, LANE_WIDTH)
+    ghosts = crossing_ghosts(ego, vehicles)
+    crossing, crossing_room = crossing_gap(state, tracker, ego, ghosts)
     return LaneTraffic(exists, leader_gap, leader_closing, follower_gap, follower_closing, path_clearance,
-                       headway_gap, crossing, crossing_room, conflict_time(state, tracker, ego, vehicles))
+                       headway_gap, crossing, crossing_room, conflict_time(state, tracker, ego, vehicles),
+                       tuple(ghosts))
 
 
 @dataclass(frozen=True)
@@ -124,10 +110,13 @@ def crossing_ghosts(ego, vehicles) -> list[Ghost]:
     brakes for them, however aggressive (cars entering its path, or stopped in it to give way, caused
     every collision of the version-3 MediumDense sweep), and the observation shows the nearest one
     in the ego's path."""
-    crossing = [v for v in vehicles
-                if not (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed")
-                        or abs(np.sin(v.heading - ego.heading)) < 0.5
-                        or np.linalg.norm(v.position - ego.position) > CROSSING_RANGE)]
+    moving = [v for v in vehicles
+              if not (v is ego or v.speed < 1.0 or not hasattr(v, "predict_trajectory_constant_speed"))]
+    if not moving:
+        return []
+    across = np.abs(np.sin(np.array([v.heading for v in moving]) - ego.heading)) >= 0.5
+    near = ~(np.linalg.norm(np.array([v.position for v in moving]) - ego.position, axis=1) > CROSSING_RANGE)
+    crossing = [v for v, keep in zip(moving, (across & near).tolist(), strict=True) if keep]
     ghosts = []
     for v, (positions, headings) in zip(crossing, predicted_paths(crossing, CROSSING_TIMES), strict=True):
         ghosts += [Ghost(np.asarray(x), float(h), v.LENGTH, v.WIDTH) for x, h in zip(positions, headings, strict=True)]
@@ -166,12 +155,16 @@ def conflict_time(state: RouteState, tracker: RouteTracker, ego, vehicles) -> fl
     # traffic leaving on its own arm, which never crosses it
     progress = np.maximum(state.progress + go_speed * times, state.progress + distance)
     path = tracker.points_at(progress, state.lane_id * LANE_WIDTH)
-    first = float("inf")
     others = [other for other in vehicles
-              if not (other is ego or not hasattr(other, "route") or other.speed < 0.5
-                      or np.linalg.norm(other.position - ego.position) > CONFLICT_RANGE)]
-    for positions, _ in predicted_paths(others, times):
-        close = np.linalg.norm(positions - path, axis=1) < CONFLICT_DISTANCE
-        if close.any():
-            first = min(first, float(times[np.argmax(close)]))
-    return first
+              if other is not ego and hasattr(other, "route") and other.speed >= 0.5]
+    if not others:
+        return float("inf")
+    reach = np.linalg.norm(np.array([other.position for other in others]) - ego.position, axis=1)
+    others = [other for other, distance in zip(others, reach, strict=True) if not distance > CONFLICT_RANGE]
+    if not others:
+        return float("inf")
+    x, y, _ = predicted_arrays(others, times)  # (vehicles, times)
+    dx, dy = x - path[:, 0], y - path[:, 1]
+    close = np.sqrt(dx * dx + dy * dy) < CONFLICT_DISTANCE
+    conflicting = close.any(axis=1)
+    return float(times[np.argmax(close[conflicting], axis=1)].min()) if conflicting.any() else float("inf")

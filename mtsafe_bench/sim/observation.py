@@ -164,4 +164,4 @@ class RouteFrameObservation(ObservationType):
         return spaces.Box(-1.0, 1.0, shape=(self.size,), dtype=np.float32)
 
     def observe(self) -> np.ndarray:
-        return self.env.observe()
+        return self.env._observation(self.env.current_scene())

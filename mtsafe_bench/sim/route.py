@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.road.road import RoadNetwork
 
+from mtsafe_bench.sim.core.route import project as project_onto_samples
 from mtsafe_bench.sim.geometry import LANE_WIDTH, right_normal, wrap_angle
 
 SAMPLE_SPACING = 1.0  # [m]
@@ -116,16 +117,10 @@ class RouteTracker:
         return point + lateral * normal
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Progress and signed lateral offset (from lane 0) of world points on the reference line."""
-        if len(points) == 0:
-            return np.zeros(0), np.zeros(0)
-        d = points[:, None, :] - self.sample_points[None, :, :]
-        nearest = np.argmin(np.einsum("mkc,mkc->mk", d, d), axis=1)
-        offset = points - self.sample_points[nearest]
-        lateral = np.einsum("mc,mc->m", offset, self.sample_normals[nearest])
-        along = np.einsum("mc,mc->m", offset, np.stack([self.sample_normals[nearest][:, 1],
-                                                        -self.sample_normals[nearest][:, 0]], axis=1))
-        return self.sample_progress[nearest] + along, lateral
+        """Progress and signed lateral offset (from lane 0) of world points on the reference line
+        (`sim.core.route.project`)."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        return project_onto_samples(points, self.sample_points, self.sample_normals, self.sample_progress)
 
     def lateral_from_reference(self, state: RouteState) -> float:
         """The ego's lateral offset from lane 0 of its road (so it compares with `project`)."""

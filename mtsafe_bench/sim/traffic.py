@@ -159,17 +159,24 @@ class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
 
 
 def predicted_paths(vehicles: list, times: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each vehicle's `predict_trajectory_constant_speed(times)` as (positions (T, 2), headings (T,)):
-    traffic vehicles on a road that runs the compiled substep in one compiled call, the same numbers
-    as one call each."""
+    """Each vehicle's `predict_trajectory_constant_speed(times)` as (positions (T, 2), headings (T,))."""
+    px, py, ph = predicted_arrays(vehicles, times)
+    return [(np.stack([px[i], py[i]], axis=1), ph[i]) for i in range(len(vehicles))]
+
+
+def predicted_arrays(vehicles: list, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`predict_trajectory_constant_speed(times)` of every vehicle as x, y and heading arrays, each
+    (vehicles, T): traffic vehicles on a road that runs the compiled substep in one compiled call,
+    the same numbers as one call each."""
     if not vehicles:
-        return []
+        return np.zeros((0, len(times))), np.zeros((0, len(times))), np.zeros((0, len(times)))
     road = vehicles[0].road
     arrays = road.compiled_arrays() if isinstance(road, SpatialRoad) else None
     if arrays is None or any(type(v) is not TrafficVehicle or v.road is not road for v in vehicles):
-        return [tuple(np.asarray(part) for part in v.predict_trajectory_constant_speed(times)) for v in vehicles]
-    px, py, ph = route_predictions(arrays, vehicles, times)
-    return [(np.stack([px[i], py[i]], axis=1), ph[i]) for i in range(len(vehicles))]
+        paths = [v.predict_trajectory_constant_speed(times) for v in vehicles]
+        positions = np.array([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p, _ in paths])
+        return positions[..., 0], positions[..., 1], np.array([np.asarray(h, dtype=np.float64) for _, h in paths])
+    return route_predictions(arrays, vehicles, times)
 
 
 def route_predictions(arrays: RoadArrays, vehicles: list, times: np.ndarray) -> tuple[np.ndarray, ...]:

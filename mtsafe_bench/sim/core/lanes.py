@@ -19,8 +19,10 @@ from numba import njit
 STRAIGHT, CIRCULAR = 0.0, 1.0
 # columns of the lane table
 KIND, X0, Y0, A, B, SIGN, LENGTH, WIDTH, HEADING, SPEED_LIMIT, PRIORITY, FORBIDDEN = range(12)
-COLUMNS = 12
+X_MIN, X_MAX, Y_MIN, Y_MAX = range(12, 16)  # a box around every point that `on_lane` can accept (`near_lane`)
+COLUMNS = 16
 VEHICLE_LENGTH = 5.0  # AbstractLane.VEHICLE_LENGTH: the margin of on_lane beyond each end
+BOX_REACH = 3.0  # [m] beyond the lane's half width: the neighbour search's margin (1 m) and room for rounding
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,15 @@ def _row(lane) -> list[float]:
         raise TypeError(f"the array core knows straight and circular lanes, not {type(lane).__name__}")
     row[LENGTH], row[WIDTH], row[SPEED_LIMIT] = lane.length, lane.width, lane.speed_limit
     row[PRIORITY], row[FORBIDDEN] = lane.priority, float(lane.forbidden)
+    reach = lane.width / 2 + BOX_REACH
+    if type(lane) is StraightLane:  # the centre line from VEHICLE_LENGTH before the start to as far past the end
+        ends = np.array([lane.start - VEHICLE_LENGTH * lane.direction,
+                         lane.start + (lane.length + VEHICLE_LENGTH) * lane.direction])
+        (row[X_MIN], row[Y_MIN]), (row[X_MAX], row[Y_MAX]) = ends.min(axis=0) - reach, ends.max(axis=0) + reach
+    else:  # the whole circle
+        radius = lane.radius + reach
+        row[X_MIN], row[X_MAX] = lane.center[0] - radius, lane.center[0] + radius
+        row[Y_MIN], row[Y_MAX] = lane.center[1] - radius, lane.center[1] + radius
     return row
 
 
@@ -111,6 +122,14 @@ def distance_with_heading(rows: np.ndarray, lane: int, x: float, y: float, headi
     s, d = local_coordinates(rows, lane, x, y)
     angle = abs(wrap_to_pi(heading - heading_at(rows, lane, s)))
     return abs(d) + max(s - rows[lane, LENGTH], 0.0) + max(-s, 0.0) + angle
+
+
+@njit(cache=True)
+def near_lane(rows: np.ndarray, lane: int, x: float, y: float) -> bool:
+    """Whether (x, y) lies in the lane's box: `on_lane` with a margin up to BOX_REACH - 1 m accepts
+    no point outside it, so a search may skip the projection of those (the same result, cheaper)."""
+    r = rows[lane]
+    return r[X_MIN] <= x <= r[X_MAX] and r[Y_MIN] <= y <= r[Y_MAX]
 
 
 @njit(cache=True)

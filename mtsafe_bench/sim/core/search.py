@@ -16,7 +16,7 @@ import numpy as np
 from highway_env.road.road import RoadNetwork
 from numba import njit
 
-from mtsafe_bench.sim.core.lanes import LENGTH, LaneTable, local_coordinates, on_lane
+from mtsafe_bench.sim.core.lanes import LENGTH, LaneTable, local_coordinates, near_lane, on_lane
 
 ON_LANE_MARGIN = 1.0  # highway-env's neighbour search accepts objects within a metre of the lane
 
@@ -66,6 +66,8 @@ def neighbours_of(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offset
         if j == own or not searchable[j]:
             continue
         for k in range(start[lane], start[lane + 1]):
+            if not near_lane(rows, lanes[k], points[j, 0], points[j, 1]):  # cannot be on it: skip its projection
+                continue
             s, d = local_coordinates(rows, lanes[k], points[j, 0], points[j, 1])
             if on_lane(rows, lanes[k], s, d, ON_LANE_MARGIN):
                 s += offsets[k]
