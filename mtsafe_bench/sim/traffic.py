@@ -209,21 +209,25 @@ class SpatialRoad(Road):
 
     steps: int = 0  # simulation steps taken (RegulatedRoad counts them too); keys the position cache
     compiled: bool = True  # act and move the vehicles with the compiled substep (sim.core.substep)
-    _cache_key: tuple | None = None
+    _cache_key: int | None = None  # the steps at which `_positions` was gathered
+    _members: tuple = ()  # ids of the entities `_index` and `_searchable` describe
     _positions: np.ndarray = np.zeros((0, 2))
 
     def _entities(self) -> list:
         return self.vehicles + self.objects
 
     def positions(self) -> np.ndarray:
-        """Positions of all vehicles then all objects, recomputed when the scene changed."""
+        """Positions of all vehicles then all objects, recomputed when the scene changed (the
+        entities' index and which ones the neighbour search sees, only when the entities changed)."""
         entities = self._entities()
-        key = (self.steps, tuple(map(id, entities)))
-        if key != self._cache_key:
-            self._positions = np.array([e.position for e in entities]).reshape(-1, 2)
-            self._index = {id(e): i for i, e in enumerate(entities)}
+        members = tuple(map(id, entities))
+        if members != self._members:
+            self._index = {key: i for i, key in enumerate(members)}
             self._searchable = np.array([not isinstance(e, Landmark) for e in entities], dtype=bool)
-            self._cache_key = key
+            self._members, self._cache_key = members, None
+        if self.steps != self._cache_key:
+            self._positions = np.array([e.position for e in entities]).reshape(-1, 2)
+            self._cache_key = self.steps
         return self._positions
 
     def neighbour_vehicles(self, vehicle, lane_index: LaneIndex = None):
