@@ -87,7 +87,11 @@ CPU_SIZES: dict[str, Any] = dict(width=128, layers=3, inner=512, dropout=0.0, di
                                  # test-time R and C: the paper's 0.9 asks for more reward-to-go than 90% of
                                  # our windows show, safe or not, and the planners drove into collisions
                                  # (docs/agents.md, "Why eta_R = eta_C = 0.3 ..."); evaluation-only, so no retraining
-                                 eta_reward=0.3, eta_cost=0.3)
+                                 eta_reward=0.3, eta_cost=0.3,
+                                 # DDIM from x_K = 0, deterministic: sampling the behaviour drivers' action
+                                 # noise too, CDCP failed 22-41% of its design episodes, from 0 6-30%
+                                 # (docs/agents.md, "Deterministic sampling"); evaluation-only as well
+                                 initial_scale=0.0)
 QUICK_SIZES = {**CPU_SIZES, **dict(width=64, layers=2, inner=256, prompt_pairs=4, batch_per_task=8, steps=1500,
                                    checkpoint_every=500, sampling_steps=3, ema_decay=0.99)}
 TINY_SIZES = {**QUICK_SIZES, **dict(width=32, layers=1, inner=64, diffusion_steps=20, horizon=4, prompt_pairs=3,
