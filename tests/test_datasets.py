@@ -175,3 +175,6 @@ def test_a_smaller_preset_is_cut_from_a_larger_cached_one_byte_for_byte(tmp_path
     assert {j.purpose for j in collected} == {EXPERT}  # only the expert pool is collected
     assert cut.record["checksum"] == direct.record["checksum"] and arrays_equal(cut.data, direct.data)
     assert cut.record["config_hash"] == direct.record["config_hash"]
+    collected.clear()  # as many training episodes, another expert pool: cut as well, not collected again
+    build(["EasyMean"], Preset(episodes=5, expert_episodes=2, max_steps=25), workers=1)
+    assert {j.purpose for j in collected} == {EXPERT}

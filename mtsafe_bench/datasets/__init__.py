@@ -198,19 +198,23 @@ def _cached(task: str, kind: str, preset: str | Preset, seed: int, say: bool = F
     found, reason = store.inspect(path, store.config_hash(config))
     if found is None and kind == "training":
         found = _prefix_of_larger(task, preset, seed)
-        reason = "cut from a larger cached dataset" if found is not None else reason
+        reason = CUT if found is not None else reason
     if say and reason != "valid":
         from tqdm import tqdm
 
-        action = {"missing": "collecting", "cut from a larger cached dataset": "made"}.get(reason, "rebuilding")
+        action = {"missing": "collecting", CUT: "made"}.get(reason, "rebuilding")
         tqdm.write(f"dataset {path.name}: {action} ({reason})", file=sys.stderr)
     return found
 
 
+CUT = "cut from a cached dataset at least as large"
+
+
 def _prefix_of_larger(task: str, preset: str | Preset, seed: int) -> tuple[dict[str, np.ndarray], dict] | None:
-    """A task's training data cut from a larger cached one of the same configuration: episode i is
-    the same episode whatever the preset's size (its seed and sweep level depend on i alone), so the
-    first N episodes of the `full` data are the N-episode data, byte for byte (tested)."""
+    """A task's training data cut from a cached one of the same configuration with at least as many
+    episodes (another expert pool, say: `full`'s 1000 serve a 1000-episode preset with 10 experts):
+    episode i is the same episode whatever the preset's size (its seed and sweep level depend on i
+    alone), so the first N episodes of the `full` data are the N-episode data, byte for byte (tested)."""
     spec = resolve_preset(preset)
     mine = json.loads(json.dumps(_config(task, "training", spec, seed), default=str))  # as a record holds it
 
@@ -223,7 +227,7 @@ def _prefix_of_larger(task: str, preset: str | Preset, seed: int) -> tuple[dict[
             larger = {k: record[k] for k in mine}
         except (OSError, ValueError, KeyError):
             continue
-        if comparable(larger) != comparable(mine) or larger["preset"]["episodes"] <= spec.episodes:
+        if comparable(larger) != comparable(mine) or larger["preset"]["episodes"] < spec.episodes:
             continue
         found = store.load(meta.with_suffix(".npz"), store.config_hash(larger))
         if found is None:
