@@ -17,11 +17,8 @@ import time
 
 import torch
 
-from mtsafe_bench.datasets import build
-from mtsafe_bench.eval.agent import TrainingData
-from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
-from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.eval.runner import standard_training_data
 from mtsafe_bench.sim.tasks import SPLITS
 
 AGENTS = ("mtcpq", "mtcoptidice", "mtcdt")
@@ -38,8 +35,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     tasks = list(SPLITS["all"])
-    contexts = task_contexts(tasks, get_protocol("standard"), args.dataset, 25.0)
-    data = TrainingData(build(tasks, args.dataset), contexts, 25.0)
+    data = standard_training_data(tasks, args.dataset)
     print(f"{len(tasks)} tasks, {args.dataset} data, {torch.get_num_threads()} torch threads, {args.steps} steps each")
     for name in args.agents:
         preset_steps = get_agent(name).create(preset=args.preset).config["steps"]

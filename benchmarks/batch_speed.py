@@ -23,12 +23,10 @@ from pathlib import Path
 
 from cdcp_speed import TimedAct  # the same timer (benchmarks/ is the script's folder)
 
-from mtsafe_bench.datasets import build
-from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.evaluation import evaluate_batch, evaluate_episodes
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
-from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.eval.runner import standard_training_data, task_contexts
 from mtsafe_bench.eval.selection import load_agent
 from mtsafe_bench.sim.tasks import SPLITS
 
@@ -49,7 +47,7 @@ def main() -> None:
         agent = load_agent(entry.cls, args.model)
     else:
         agent = entry.create(preset=args.preset, config={"steps": 20})
-        agent.fit(TrainingData(build(tasks, "tiny"), contexts, 25.0))
+        agent.fit(standard_training_data(tasks, "tiny"))
     timer = TimedAct(agent)
     slots = [(25.0, e) for e in range(args.episodes)]
     env_steps: list[int] = []

@@ -21,11 +21,9 @@ import time
 import numpy as np
 import torch
 
-from mtsafe_bench.datasets import build
 from mtsafe_bench.eval.agent import TrainingData
-from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
-from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.eval.runner import standard_training_data
 from mtsafe_bench.sim.tasks import SPLITS
 
 # where each agent's module looks up the training loop
@@ -79,8 +77,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     tasks = list(SPLITS["seen"])
-    contexts = task_contexts(tasks, get_protocol("standard"), args.data, 25.0)
-    data = TrainingData(build(tasks, args.data), contexts, 25.0)
+    data = standard_training_data(tasks, args.data)
     print(f"{'agent':8s} {'fp32 s/step':>12s} {'bf16 s/step':>12s} {'fp32/bf16':>10s} {'fp32 loss':>10s} "
           f"{'bf16 loss':>10s}")
     for name in args.agents.split(","):

@@ -19,12 +19,9 @@ import time
 import torch
 
 from mtsafe_agents.common.diffusion import condition_masks, diffusion_loss
-from mtsafe_bench.datasets import build
-from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.evaluation import evaluate_episodes
-from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
-from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.eval.runner import standard_training_data
 from mtsafe_bench.sim.tasks import SPLITS
 
 
@@ -53,8 +50,7 @@ def main() -> None:
     parser.add_argument("--train-steps", type=int, default=60)
     args = parser.parse_args()
     tasks = list(SPLITS["all"])
-    contexts = task_contexts(tasks, get_protocol("standard"), "tiny", 25.0)
-    data = TrainingData(build(tasks, "tiny"), contexts, 25.0)
+    data = standard_training_data(tasks, "tiny")
 
     # the loop's cost per step is the difference of fits of N and 2N steps: the setup both share (data
     # windows, model build, EMA copy) is not a per-step overhead
@@ -85,7 +81,7 @@ def main() -> None:
     timer = TimedAct(agent)
     slots = [(25.0, e) for e in range(args.episodes)]
     start = time.perf_counter()
-    evaluate_episodes(agent, contexts[args.task], slots, seed=0, on_episode=lambda r: None)
+    evaluate_episodes(agent, data.contexts[args.task], slots, seed=0, on_episode=lambda r: None)
     total = time.perf_counter() - start
     env_seconds = total - timer.seconds
     sampler = f"{agent.config['sampler']} {agent.config['sampling_steps']} steps"

@@ -15,11 +15,8 @@ import argparse
 import torch
 
 from mtsafe_bench.cli import _parse_config
-from mtsafe_bench.datasets import build
-from mtsafe_bench.eval.agent import TrainingData
-from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
-from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.eval.runner import standard_training_data
 from mtsafe_bench.sim.tasks import SPLITS
 
 SHOWN = ("step", "safe_fraction", "alpha", "ood_cost_value", "cost_critic_loss", "actor_loss")
@@ -34,10 +31,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     tasks = list(SPLITS["seen"])
-    contexts = task_contexts(tasks, get_protocol("standard"), args.data, 25.0)
     agent = get_agent("mtcpq").create(preset=args.preset, config={"steps": args.steps,
                                                                   **_parse_config(args.config, None)})
-    agent.fit(TrainingData(build(tasks, args.data), contexts, 25.0))
+    agent.fit(standard_training_data(tasks, args.data))
     print("limits per task:", " ".join(f"{t:.2f}" for t in agent.net.thresholds.tolist()))
     print(" ".join(f"{k:>16s}" for k in SHOWN))
     history = agent.history

@@ -20,12 +20,10 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from mtsafe_bench.datasets import build
-from mtsafe_bench.eval.agent import TrainingData
 from mtsafe_bench.eval.evaluation import evaluate_episodes, evaluation_seed
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
-from mtsafe_bench.eval.runner import task_contexts
+from mtsafe_bench.eval.runner import standard_training_data, task_contexts
 from mtsafe_bench.sim.tasks import get_task
 
 
@@ -51,7 +49,7 @@ def main() -> None:
     task = get_task(args.task).name
     contexts = task_contexts([task], get_protocol("standard").restricted([task]), "tiny", 25.0)
     agent = get_agent("bc-safe").create(preset="quick", config={"steps": 200})
-    agent.fit(TrainingData(build([task], "tiny", workers=1), contexts, 25.0))
+    agent.fit(standard_training_data([task], "tiny", workers=1))
     slots = [(25.0, e) for e in range(args.episodes)]
     ratios = []
     for repeat in range(args.repeats):

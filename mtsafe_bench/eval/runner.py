@@ -24,7 +24,7 @@ from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.protocols import PROTOCOLS, Protocol, RunPreset, get_protocol, get_run_preset
 from mtsafe_bench.eval.registry import AgentEntry, agent_identity, get_agent
 from mtsafe_bench.eval.results import EPISODE_KEY, append_result, code_version, finished_episodes
-from mtsafe_bench.sim.tasks import get_task
+from mtsafe_bench.sim.tasks import DEFAULT_COST_THRESHOLD, get_task
 
 DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the agents
 
@@ -41,6 +41,14 @@ def task_contexts(tasks: Sequence[str], protocol: Protocol, dataset_preset: str,
         prompts = tuple(load_experts(task, dataset_preset, DATASET_SEED, k=k))
         contexts[task] = TaskContext(task, get_task(task).index, embeddings[task], prompts, threshold)
     return contexts
+
+
+def standard_training_data(tasks: Sequence[str], dataset_preset: str, workers: int | None = None) -> TrainingData:
+    """`tasks`' datasets and contexts as the standard protocol trains on them (threshold 25): for
+    fitting an agent outside `run` (the benchmarks)."""
+    contexts = task_contexts(tasks, PROTOCOLS["standard"], dataset_preset, DEFAULT_COST_THRESHOLD)
+    return TrainingData(build(list(tasks), dataset_preset, seed=DATASET_SEED, workers=workers), contexts,
+                        DEFAULT_COST_THRESHOLD)
 
 
 @dataclass(frozen=True)
