@@ -222,11 +222,11 @@ def test_lane_changes_match_highway_env_mobil(task):
         del road.neighbour_vehicles
         for v, (target, timer) in zip(traffic, before, strict=True):
             v.target_lane_index, v.timer = target, timer
-        acting = [not v.crashed for v in traffic]
-        road.positions()
-        road._change_lanes(arrays, every, traffic, acting, [v.target_lane_index for v in traffic], points,
-                           np.array([e.heading for e in entities]), np.array([e.speed for e in entities]),
-                           [arrays.table.index[v.lane_index] for v in road.vehicles])
+        acting = np.array([not v.crashed for v in traffic])
+        held = road._traffic_arrays(arrays)  # the road's vehicles gathered into arrays
+        assert held.traffic.tolist() == every
+        road._change_lanes(held, arrays, held.targets[held.traffic], acting)
+        road._scatter()
         assert [(v.target_lane_index, v.timer) for v in traffic] == expected
         decided += sum(acting)
         changes += sum(target != b[0] for (target, _), b in zip(expected, before, strict=True))
@@ -318,3 +318,32 @@ def test_right_of_way_predictions_match_the_objects():
                 np.testing.assert_array_equal(batched[traffic.index(v)][0], np.array(got[0]))
         checked += sum(expected)
     assert checked > 0  # some pairs did conflict
+
+
+@pytest.mark.parametrize("task", ["EasyDense", "HardMean"])
+def test_holding_the_vehicles_in_arrays_across_substeps_changes_no_bit(task, monkeypatch):
+    """A step's substeps on arrays held from the first to the last (`SpatialRoad.hold`) give the
+    bits of writing the objects back after every substep, for both drivers (lane changes, road
+    following at lane ends, the right of way, crashes)."""
+    from mtsafe_bench.sim.drivers import AGGRESSIVE, CAUTIOUS
+    from mtsafe_bench.sim.traffic import SpatialRoad
+
+    def episodes():
+        out = []
+        for seed, style in ((0, CAUTIOUS), (1, AGGRESSIVE)):
+            env = gym.make(f"mtsafe_bench/{task}-v0")
+            obs, _ = env.reset(seed=seed)
+            driver = RuleBasedDriver(style)
+            for _ in range(60):
+                obs, reward, terminated, truncated, info = env.step(driver.act(env))
+                road = env.unwrapped.road
+                out.append((obs.tobytes(), reward, info["cost"],
+                            np.array([[*v.position, v.heading, v.speed] for v in road.vehicles]).tobytes()))
+                if terminated or truncated:
+                    break
+        return out
+
+    held = episodes()
+    with monkeypatch.context() as patch:
+        patch.setattr(SpatialRoad, "hold", lambda self: None)
+        assert episodes() == held

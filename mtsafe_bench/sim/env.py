@@ -222,6 +222,22 @@ class SafeDrivingEnv(AbstractEnv):
             raise ValueError(f"{self.task.name}: action contains NaN or infinity: {a.tolist()}")
         return np.clip(a, -1.0, 1.0)
 
+    def _simulate(self, action=None) -> None:
+        """highway-env's substeps, the road holding its vehicles in arrays until the last one is done
+        (`SpatialRoad.hold`): the objects are written once per step, not once per substep."""
+        self.road.hold()
+        try:
+            super()._simulate(action)
+        finally:
+            self.road.release()
+
+    def _automatic_rendering(self) -> None:
+        """Between substeps (human rendering, video recording): draw the vehicles where they are."""
+        if self.viewer is not None and self.enable_auto_render:
+            self.road.release()
+            self.road.hold()
+        super()._automatic_rendering()
+
     def step(self, action):
         action = self.check_action(action)
         self.time += 1.0 / self.config["policy_frequency"]

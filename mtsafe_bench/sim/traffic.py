@@ -30,12 +30,12 @@ from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
 from mtsafe_bench.sim.core.collisions import collide
-from mtsafe_bench.sim.core.mobil import PARAMETERS as MOBIL_PARAMETERS
-from mtsafe_bench.sim.core.mobil import lane_changes
+from mtsafe_bench.sim.core.mobil import LANE_CHANGE_DELAY, lane_changes
 from mtsafe_bench.sim.core.regulation import conflicts, predict
 from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.search import neighbours_of
 from mtsafe_bench.sim.core.substep import after_end, move_vehicles, traffic_actions
+from mtsafe_bench.sim.traffic_arrays import ACCELERATION, CRASHED, HAS_IMPACT, IMPACT_X, STEERING, TrafficArrays
 
 
 @dataclass(frozen=True)
@@ -212,19 +212,26 @@ class SpatialRoad(Road):
     _cache_key: int | None = None  # the steps at which `_positions` was gathered
     _members: tuple = ()  # ids of the entities `_index` and `_searchable` describe
     _positions: np.ndarray = np.zeros((0, 2))
+    _holding: bool = False  # keep the vehicles in `_held` across substeps (`hold`, `release`)
+    _held: TrafficArrays | None = None
 
     def _entities(self) -> list:
         return self.vehicles + self.objects
 
-    def positions(self) -> np.ndarray:
-        """Positions of all vehicles then all objects, recomputed when the scene changed (the
-        entities' index and which ones the neighbour search sees, only when the entities changed)."""
+    def _refresh_members(self) -> list:
+        """The entities, their index and which ones the neighbour search sees, rebuilt only when the
+        entities changed."""
         entities = self._entities()
         members = tuple(map(id, entities))
         if members != self._members:
             self._index = {key: i for i, key in enumerate(members)}
             self._searchable = np.array([not isinstance(e, Landmark) for e in entities], dtype=bool)
             self._members, self._cache_key = members, None
+        return entities
+
+    def positions(self) -> np.ndarray:
+        """Positions of all vehicles then all objects, recomputed when the scene changed."""
+        entities = self._refresh_members()
         if self.steps != self._cache_key:
             self._positions = np.array([e.position for e in entities]).reshape(-1, 2)
             self._cache_key = self.steps
@@ -262,132 +269,115 @@ class SpatialRoad(Road):
             return None
         return self.compiled_arrays()
 
+    def hold(self) -> None:
+        """Keep the vehicles in arrays across the coming substeps (`TrafficArrays`) until `release`:
+        the objects are then out of date, except where this road writes them (the right of way, a
+        vehicle's road following)."""
+        self._holding = True
+
+    def release(self) -> None:
+        """Write the held arrays back into the vehicle objects and stop holding."""
+        self._holding = False
+        self._scatter()
+
+    def _scatter(self) -> None:
+        held, self._held = self._held, None
+        if held is not None:
+            held.scatter(RoadArrays.of(self.network), TrafficVehicle)
+            self._cache_key = None
+
+    def _traffic_arrays(self, arrays: RoadArrays) -> TrafficArrays:
+        """The held arrays, gathered from the objects where none are held (or the entities changed)."""
+        held = self._held
+        if held is None or not held.describes(self.vehicles, self.objects):
+            self._scatter()
+            self._refresh_members()
+            held = self._held = TrafficArrays.gather(self.vehicles, self.objects, TrafficVehicle, arrays,
+                                                     self._searchable)
+        return held
+
+    def _done(self) -> None:
+        """After a substep's act or step: write the objects back unless asked to hold them."""
+        if not self._holding:
+            self._scatter()
+
     def act(self) -> None:
         """`Road.act`: each traffic vehicle's road following in Python, in the vehicles' order (it may
         draw from the road's generator), then their lane changes (MOBIL), in that order too, and all
         their steering and IDM, in two compiled calls. The split keeps highway-env's results: a
         vehicle's steering and acceleration are read by no other's decisions within the same
-        substep, and `sim.core.mobil` replays the order in which the decisions read each other."""
+        substep, and `sim.core.mobil` replays the order in which the decisions read each other. The
+        ego's own `act()` (no action given) changes nothing and is not called."""
         arrays = self.compiled_vehicles()
         if arrays is None:
             return super().act()
-        index = arrays.table.index
-        every = [i for i, v in enumerate(self.vehicles) if type(v) is TrafficVehicle]
-        traffic = [self.vehicles[i] for i in every]
-        before = [v.target_lane_index for v in traffic]  # the targets before this substep's road following
-        acting = [not v.crashed for v in traffic]  # a wreck keeps its last action
-        rows = [i for i, a in zip(every, acting, strict=True) if a]
-        moving = [self.vehicles[i] for i in rows]
-        points = self.positions()
-        ending = after_end(arrays.table.rows, np.array([index[v.target_lane_index] for v in moving], dtype=np.int64),
-                           points, np.array(rows, dtype=np.int64)).tolist()
-        ends = dict(zip(rows, ending, strict=True))
-        for i, vehicle in enumerate(self.vehicles):
-            if ends.get(i):
-                vehicle.follow_road()
-            elif type(vehicle) is not TrafficVehicle:
-                vehicle.act()
-        if not moving:
-            return
-        entities = self._entities()
-        headings = np.array([e.heading for e in entities], dtype=np.float64)
-        speeds = np.array([e.speed for e in entities], dtype=np.float64)
-        lanes = [index[v.lane_index] for v in self.vehicles]
-        self._change_lanes(arrays, every, traffic, acting, before, points, headings, speeds, lanes)
-        params = np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
-                            v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
-                            v.MAX_STEERING_ANGLE] for v in moving], dtype=np.float64)
-        search = arrays.search
-        steering, acceleration = traffic_actions(
-            arrays.table.rows, search.start, search.lanes, search.offsets, points, headings, speeds, self._searchable,
-            np.array(rows, dtype=np.int64), np.array([lanes[i] for i in rows], dtype=np.int64),
-            np.array([index[v.target_lane_index] for v in moving], dtype=np.int64), params)
-        for vehicle, steer, accelerate in zip(moving, steering.tolist(), acceleration.tolist(), strict=True):
-            vehicle.action = {"steering": steer, "acceleration": accelerate}
+        held = self._traffic_arrays(arrays)
+        traffic = held.traffic
+        before = held.targets[traffic]  # the targets before this substep's road following
+        acting = held.state[traffic, CRASHED] == 0.0  # a wreck keeps its last action
+        rows = traffic[acting]
+        if rows.size:
+            ending = after_end(arrays.table.rows, held.targets[rows], held.points, rows)
+            for n in np.flatnonzero(acting)[ending].tolist():
+                held.follow_road(int(traffic[n]), n, arrays)
+            self._change_lanes(held, arrays, before, acting)
+            search = arrays.search
+            steering, acceleration = traffic_actions(
+                arrays.table.rows, search.start, search.lanes, search.offsets, held.points, held.headings,
+                held.speeds, held.searchable, rows, held.lanes[rows], held.targets[rows],
+                held.action_params[acting])
+            held.state[rows, STEERING], held.state[rows, ACCELERATION] = steering, acceleration
+        self._done()
 
-    def _change_lanes(self, arrays: RoadArrays, every: list[int], traffic: list, acting: list[bool],
-                      before: list[LaneIndex], points: np.ndarray, headings: np.ndarray, speeds: np.ndarray,
-                      lanes: list[int]) -> None:
-        """Every acting traffic vehicle's `change_lane_policy`: the trivial cases here (heading for
-        the next road; no lane change under way and none due; due, but no lane beside), the others
-        in one compiled call (`sim.core.mobil`). `before` holds the target lanes from before
-        `follow_road`, `lanes` every vehicle's lane row."""
-        index, beside = arrays.table.index, arrays.beside
-        deciding = [False] * len(traffic)
-        for n, v in enumerate(traffic):
-            if not acting[n] or not v.enable_lane_change:
-                continue
-            if v.lane_index != v.target_lane_index:  # a lane change under way, or the road's end reached
-                # abort the change if another car is changing into the same lane?
-                deciding[n] = v.lane_index[:2] == v.target_lane_index[:2]
-            elif v.timer > v.LANE_CHANGE_DELAY:
-                if beside[lanes[every[n]]]:
-                    deciding[n] = True
-                else:
-                    v.timer = 0.0  # due, but no lane to change into: the timer restarts
-        if not any(deciding):
+    def _change_lanes(self, held: TrafficArrays, arrays: RoadArrays, before: np.ndarray, acting: np.ndarray) -> None:
+        """Every acting traffic vehicle's `change_lane_policy`: which ones decide (a lane change under
+        way within its road, which may abort; one due with a lane beside; due without one: its timer
+        restarts) as arrays, the decisions in one compiled call (`sim.core.mobil`). `before` holds
+        the target lanes from before `follow_road`."""
+        traffic = held.traffic
+        lane, target = held.lanes[traffic], held.targets[traffic]
+        free = acting & held.lane_changing
+        changing = lane != target
+        deciding = free & changing & (arrays.road[lane] == arrays.road[target])
+        due = free & ~changing & (held.timers[traffic] > held.mobil_params[:, LANE_CHANGE_DELAY])
+        beside = arrays.beside[lane]
+        held.timers[traffic[due & ~beside]] = 0.0
+        deciding |= due & beside
+        if not deciding.any():
             return
-        route_lanes = np.full(len(traffic), -1, dtype=np.int64)
-        params = np.zeros((len(traffic), MOBIL_PARAMETERS), dtype=np.float64)
-        chosen = [n for n, d in enumerate(deciding) if d]
-        for n in chosen:
-            v = traffic[n]
-            if v.route and v.route[0][2] is not None:
-                route_lanes[n] = v.route[0][2]
-            params[n] = (v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED, v.TIME_WANTED,
-                         v.POLITENESS, v.LANE_CHANGE_DELAY, v.LANE_CHANGE_MIN_ACC_GAIN,
-                         v.LANE_CHANGE_MAX_BRAKING_IMPOSED)
-        entity_lanes = np.array(lanes + [0] * len(self.objects), dtype=np.int64)  # an obstacle's is never read
-        target_speeds = np.array([getattr(v, "target_speed", 0.0) for v in self.vehicles] + [0.0] * len(self.objects),
-                                 dtype=np.float64)
-        targets = np.array([index[key] for key in before], dtype=np.int64)
-        followed = np.array([index[v.target_lane_index] for v in traffic], dtype=np.int64)
-        timers = np.array([v.timer for v in traffic], dtype=np.float64)
+        n_vehicles = len(held.vehicles)
+        entity_lanes = np.zeros(len(held.points), dtype=np.int64)  # an obstacle's is never read
+        entity_lanes[:n_vehicles] = held.lanes
+        targets, timers = before.copy(), held.timers[traffic]
         search = arrays.search
         lane_changes(arrays.table.rows, arrays.road, arrays.lane_id, arrays.side, search.start, search.lanes,
-                     search.offsets, points, headings, speeds, self._searchable, target_speeds, entity_lanes,
-                     np.arange(len(entity_lanes)) < len(self.vehicles), np.array(every, dtype=np.int64),
-                     np.array(deciding, dtype=bool), targets, followed, timers, route_lanes, params)
-        keys = arrays.table.keys
-        for n in chosen:
-            traffic[n].target_lane_index, traffic[n].timer = keys[targets[n]], float(timers[n])
+                     search.offsets, held.points, held.headings, held.speeds, held.searchable, held.target_speeds,
+                     entity_lanes, np.arange(len(entity_lanes)) < n_vehicles, traffic, deciding, targets, target,
+                     timers, held.route_lanes, held.mobil_params)
+        held.targets[traffic], held.timers[traffic] = targets, timers
 
-    def _collide(self, dt: float) -> None:
+    def _collide(self, held: TrafficArrays, dt: float) -> None:
         """The collision pass of `step` in one compiled call (`sim.core.collisions.collide`)."""
-        entities = self._entities()
-        state = np.array([[e.position[0], e.position[1], e.heading, e.speed, e.LENGTH, e.WIDTH] for e in entities],
-                         dtype=np.float64).reshape(-1, 6)
-        crashed, impact, has_impact = collide(state, len(self.vehicles), dt)
+        n_vehicles = len(held.vehicles)
+        crashed, impact, has_impact = collide(held.body, n_vehicles, dt)
         for k in np.flatnonzero(crashed | has_impact).tolist():
-            entity = entities[k]
+            if k < n_vehicles:
+                if crashed[k]:
+                    held.state[k, CRASHED] = 1.0
+                if has_impact[k]:
+                    held.state[k, IMPACT_X:HAS_IMPACT], held.state[k, HAS_IMPACT] = impact[k], 1.0
+                continue
+            entity = held.objects[k - n_vehicles]
             if crashed[k]:
                 entity.crashed = True
             if has_impact[k]:
                 entity.impact = impact[k].copy()
 
-    def _move(self, dt: float) -> None:
-        """Every vehicle's `step`: the compiled `move_vehicles`, else each object's own."""
-        arrays = self.compiled_vehicles()
-        if arrays is None:
-            for vehicle in self.vehicles:
-                vehicle.step(dt)
-            return
-        vehicles = self.vehicles
-        state = np.array([[v.position[0], v.position[1], v.heading, v.speed, v.action["acceleration"],
-                           v.action["steering"], v.LENGTH, v.crashed, v.MIN_SPEED, v.MAX_SPEED,
-                           *(v.impact if v.impact is not None else (0.0, 0.0)), v.impact is not None]
-                          for v in vehicles], dtype=np.float64).reshape(-1, 13)
-        lanes = np.array([arrays.table.index[v.lane_index] for v in vehicles], dtype=np.int64)
-        move_vehicles(arrays.table.rows, arrays.candidate_start, arrays.candidates, state, lanes, dt)
-        keys = arrays.table.keys
-        for vehicle, row, lane in zip(vehicles, state.tolist(), lanes.tolist(), strict=True):
-            vehicle.position[0], vehicle.position[1] = row[0], row[1]
-            vehicle.heading, vehicle.speed = row[2], row[3]
-            vehicle.action["acceleration"], vehicle.action["steering"] = row[4], row[5]
-            vehicle.crashed, vehicle.impact = row[7] != 0.0, None
-            vehicle.lane_index, vehicle.lane = keys[lane], arrays.lanes[lane]
-            if type(vehicle) is TrafficVehicle:
-                vehicle.timer += dt  # IDMVehicle.step
+    def _move(self, held: TrafficArrays, arrays: RoadArrays, dt: float) -> None:
+        """Every vehicle's `step` (the compiled `move_vehicles`) and the traffic's lane-change timers."""
+        move_vehicles(arrays.table.rows, arrays.candidate_start, arrays.candidates, held.state, held.lanes, dt)
+        held.timers[held.traffic] += dt  # IDMVehicle.step
+        held.moved()
 
     def close_pairs(self, reach: np.ndarray) -> list[tuple[int, int]]:
         """Index pairs (i < j) of vehicles closer than reach[i] + reach[j]."""
@@ -400,16 +390,28 @@ class SpatialRoad(Road):
 
     def step(self, dt: float) -> None:
         """Road.step, checking collisions only for pairs that can touch during this step."""
-        self._move(dt)
-        if self.compiled_vehicles() is not None and all(type(o) is Obstacle for o in self.objects):
-            self._collide(dt)
-            return
+        arrays = self.compiled_vehicles()
+        if arrays is not None:
+            held = self._traffic_arrays(arrays)
+            self._move(held, arrays, dt)
+            if self._plain_objects():
+                self._collide(held, dt)
+                self._done()
+                return
+            self._scatter()
+        else:
+            for vehicle in self.vehicles:
+                vehicle.step(dt)
         reach = np.array([v.diagonal / 2 + abs(v.speed) * dt for v in self.vehicles])
         for i, j in self.close_pairs(reach):
             self.vehicles[i].handle_collisions(self.vehicles[j], dt)
         for vehicle in self.vehicles:
             for other in self.objects:
                 vehicle.handle_collisions(other, dt)
+
+    def _plain_objects(self) -> bool:
+        """Whether every object is an obstacle (the compiled collision pass knows no other)."""
+        return all(type(o) is Obstacle for o in self.objects)
 
 
 def blocks(vehicle, other) -> bool:
@@ -493,7 +495,9 @@ class FastRoad(RegulatedRoad, SpatialRoad):
                          np.array([v.WIDTH for v in self.vehicles], dtype=np.float64), first, second).tolist()
 
     def enforce_road_rules(self) -> None:
-        """highway-env's rule, evaluated only for pairs that can meet within the horizon."""
+        """highway-env's rule, evaluated only for pairs that can meet within the horizon (on the
+        vehicle objects: held arrays are written back first)."""
+        self._scatter()
         for v in self.vehicles:
             if getattr(v, "is_yielding", False):
                 if v.yield_timer >= self.YIELD_DURATION * self.REGULATION_FREQUENCY:

@@ -23,7 +23,7 @@ from mtsafe_bench.sim.core.lanes import (
     LaneTable,
     local_coordinates,
 )
-from mtsafe_bench.sim.core.search import neighbours_of
+from mtsafe_bench.sim.core.search import cached_neighbours, new_cache
 from mtsafe_bench.sim.core.substep import gap_and_closing, idm_behind
 
 # columns of `lane_changes`' parameters, one row per traffic vehicle
@@ -67,18 +67,20 @@ def _sign(x: int) -> int:
 def _mobil(rows: np.ndarray, lane_id: np.ndarray, start: np.ndarray, lanes: np.ndarray, offsets: np.ndarray,
            points: np.ndarray, headings: np.ndarray, speeds: np.ndarray, searchable: np.ndarray,
            target_speeds: np.ndarray, entity_lanes: np.ndarray, is_vehicle: np.ndarray, i: int, candidate: int,
-           target: int, route_lane: int, p: np.ndarray) -> bool:
+           target: int, route_lane: int, p: np.ndarray, cache: tuple) -> bool:
     """`IDMVehicle.mobil(candidate)` of entity i, whose target lane row is `target` and whose
-    route's first lane index is `route_lane` (-1: none given)."""
+    route's first lane index is `route_lane` (-1: none given); `cache`: `cached_neighbours`' (slot,
+    cache, used)."""
     x, y = points[i, 0], points[i, 1]
-    new_preceding, new_following = neighbours_of(rows, start, lanes, offsets, candidate, x, y, i, points, searchable)
+    new_preceding, new_following = cached_neighbours(rows, start, lanes, offsets, candidate, x, y, i, points,
+                                                     searchable, *cache)
     args = (rows, entity_lanes, points, headings, speeds, target_speeds, is_vehicle)
     new_following_a = _acceleration(*args, new_following, new_preceding, p)
     new_following_pred_a = _acceleration(*args, new_following, i, p)
     if new_following_pred_a < -p[MAX_BRAKING_IMPOSED]:
         return False
-    old_preceding, old_following = neighbours_of(rows, start, lanes, offsets, entity_lanes[i], x, y, i, points,
-                                                 searchable)
+    old_preceding, old_following = cached_neighbours(rows, start, lanes, offsets, entity_lanes[i], x, y, i, points,
+                                                     searchable, *cache)
     self_pred_a = _acceleration(*args, i, new_preceding, p)
     if route_lane >= 0:
         if _sign(lane_id[candidate] - lane_id[target]) != _sign(route_lane - lane_id[target]):
@@ -111,6 +113,7 @@ def lane_changes(rows: np.ndarray, road: np.ndarray, lane_id: np.ndarray, side: 
     in order, in place on `targets` (target lane rows, before this substep's `follow_road`) and
     `timers`; `followed[n]` is vehicle n's target after its `follow_road`, which replaces
     targets[n] when its turn comes, deciding or not."""
+    cache = new_cache(rows.shape[0], rows.shape[0], points.shape[0])  # positions stay put while lanes are chosen
     for n in range(traffic.shape[0]):
         targets[n] = followed[n]
         if not deciding[n]:
@@ -137,5 +140,5 @@ def lane_changes(rows: np.ndarray, road: np.ndarray, lane_id: np.ndarray, side: 
             if candidate < 0 or not _reachable(rows, candidate, points[i, 0], points[i, 1]) or abs(speeds[i]) < 1:
                 continue
             if _mobil(rows, lane_id, start, lanes, offsets, points, headings, speeds, searchable, target_speeds,
-                      entity_lanes, is_vehicle, i, candidate, targets[n], route_lanes[n], p):
+                      entity_lanes, is_vehicle, i, candidate, targets[n], route_lanes[n], p, cache):
                 targets[n] = candidate

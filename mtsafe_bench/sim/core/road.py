@@ -30,9 +30,9 @@ class RoadArrays:
     lanes: tuple[AbstractLane, ...]  # by row
 
     @cached_property
-    def beside(self) -> list[bool]:
+    def beside(self) -> np.ndarray:
         """Per lane row, whether it has a lane beside it (a lane change to consider)."""
-        return (self.side >= 0).any(axis=1).tolist()
+        return (self.side >= 0).any(axis=1)
 
     @classmethod
     def of(cls, network: RoadNetwork) -> RoadArrays | None:

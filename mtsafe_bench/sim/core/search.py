@@ -81,6 +81,62 @@ def neighbours_of(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offset
 
 
 @njit(cache=True)
+def searched_coordinates(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offsets: np.ndarray, lane: int,
+                         points: np.ndarray, searchable: np.ndarray, out: np.ndarray) -> None:
+    """Each object's longitudinal coordinate as `neighbours_of` sees it from lane row `lane` (on the
+    first of its search lanes that accepts the object, plus that lane's offset; nan: on none), in
+    place on `out`. It depends on the lane, not on the vehicle searching: vehicles on one lane share it."""
+    for j in range(points.shape[0]):
+        out[j] = np.nan
+        if not searchable[j]:
+            continue
+        for k in range(start[lane], start[lane + 1]):
+            if not near_lane(rows, lanes[k], points[j, 0], points[j, 1]):
+                continue
+            s, d = local_coordinates(rows, lanes[k], points[j, 0], points[j, 1])
+            if on_lane(rows, lanes[k], s, d, ON_LANE_MARGIN):
+                out[j] = s + offsets[k]
+                break
+
+
+@njit(cache=True)
+def nearest_around(coordinates: np.ndarray, s_ego: float, own: int) -> tuple[int, int]:
+    """`neighbours_of`'s choice among objects at `coordinates` (nan: not on the lane): the nearest
+    at or ahead of s_ego (ties: the last) and the nearest behind (ties: the first), `own` excluded."""
+    best_front, best_rear = np.inf, -np.inf
+    front = rear = -1
+    for j in range(coordinates.shape[0]):
+        s = coordinates[j]
+        if j == own or np.isnan(s):
+            continue
+        if s >= s_ego:
+            if s <= best_front:
+                best_front, front = s, j
+        elif s > best_rear:
+            best_rear, rear = s, j
+    return front, rear
+
+
+@njit(cache=True)
+def cached_neighbours(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offsets: np.ndarray, lane: int,
+                      x: float, y: float, own: int, points: np.ndarray, searchable: np.ndarray, slot: np.ndarray,
+                      cache: np.ndarray, used: np.ndarray) -> tuple[int, int]:
+    """`neighbours_of`, the objects' coordinates on `lane` computed once per scene: `slot[lane]` is
+    their row of `cache` (-1: not yet), `used[0]` the rows filled so far."""
+    if slot[lane] < 0:
+        slot[lane] = used[0]
+        used[0] += 1
+        searched_coordinates(rows, start, lanes, offsets, lane, points, searchable, cache[slot[lane]])
+    return nearest_around(cache[slot[lane]], local_coordinates(rows, lane, x, y)[0], own)
+
+
+@njit(cache=True)
+def new_cache(lane_rows: int, queries: int, objects: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An empty (slot, cache, used) for `cached_neighbours`, room for `queries` distinct lanes."""
+    return np.full(lane_rows, -1, dtype=np.int64), np.empty((queries, objects)), np.zeros(1, dtype=np.int64)
+
+
+@njit(cache=True)
 def neighbours(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offsets: np.ndarray,
                vehicle_lanes: np.ndarray, points: np.ndarray, searchable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """`neighbours_of` for every vehicle i < len(vehicle_lanes) of `points` (the vehicles first,

@@ -28,7 +28,7 @@ from mtsafe_bench.sim.core.lanes import (
     local_coordinates,
     wrap_to_pi,
 )
-from mtsafe_bench.sim.core.search import neighbours_of
+from mtsafe_bench.sim.core.search import cached_neighbours, new_cache
 
 LANE_LOOKUP_REACH = 4.0  # AbstractLane.DEFAULT_WIDTH: a nearby lane farther than this, and the whole map is searched
 
@@ -114,16 +114,19 @@ def traffic_actions(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offs
     target lane too (the smaller); both clipped as highway-env clips them."""
     k = vehicles.shape[0]
     steering, acceleration = np.empty(k), np.empty(k)
+    slot, cache, used = new_cache(rows.shape[0], 2 * k, points.shape[0])
     for n in range(k):
         i, p = vehicles[n], params[n]
         x, y = points[i, 0], points[i, 1]
         steer = steering_control(rows, target[n], x, y, headings[i], speeds[i], p[LENGTH_], p[TAU_PURSUIT],
                                  p[KP_LATERAL], p[KP_HEADING], p[MAX_STEERING])
         steering[n] = _clip(steer, -p[MAX_STEERING], p[MAX_STEERING])
-        front = neighbours_of(rows, start, lanes, offsets, lane[n], x, y, i, points, searchable)[0]
+        front = cached_neighbours(rows, start, lanes, offsets, lane[n], x, y, i, points, searchable, slot, cache,
+                                  used)[0]
         a = idm_behind(rows, lane[n], i, front, points, headings, speeds, p[0], p[1:6])
         if target[n] != lane[n]:
-            front = neighbours_of(rows, start, lanes, offsets, target[n], x, y, i, points, searchable)[0]
+            front = cached_neighbours(rows, start, lanes, offsets, target[n], x, y, i, points, searchable, slot,
+                                      cache, used)[0]
             a = min(a, idm_behind(rows, lane[n], i, front, points, headings, speeds, p[0], p[1:6]))
         acceleration[n] = _clip(a, -p[ACC_MAX], p[ACC_MAX])
     return steering, acceleration

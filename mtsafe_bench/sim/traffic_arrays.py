@@ -1,0 +1,127 @@
+"""A road's vehicles as the arrays the compiled substep reads and writes, held across substeps.
+
+`sim.traffic.SpatialRoad` gathers its vehicles into a `TrafficArrays` once, runs the kernels of
+every substep on it and writes it back into highway-env's objects (`scatter`) only where Python
+reads the objects: the right of way, the end of an environment step (`SafeDrivingEnv._simulate`),
+or at once where nobody asked the road to hold it. A vehicle's road following at a lane's end
+reads and writes that one vehicle (`follow_road`). Before, every substep gathered everything from
+the objects and scattered it back, which cost more than the kernels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mtsafe_bench.sim.core.road import RoadArrays
+
+# columns of `state`, `sim.core.substep.move_vehicles`' layout
+X, Y, HEADING, SPEED, ACCELERATION, STEERING, LENGTH, CRASHED = range(8)
+IMPACT_X, IMPACT_Y, HAS_IMPACT = 10, 11, 12
+
+
+@dataclass
+class TrafficArrays:
+    """Vehicles (first) and objects of a road. Per vehicle: `state`, lane and target lane rows,
+    lane-change timer; per traffic vehicle (`traffic`, indices of vehicles): IDM and MOBIL
+    parameters, route lane; per entity (vehicles, then objects): position, heading, speed, body
+    (x, y, heading, speed, length, width), target speed, searchable."""
+
+    vehicles: list
+    objects: list
+    state: np.ndarray  # (vehicles, 13)
+    lanes: np.ndarray  # (vehicles,) int64
+    targets: np.ndarray  # (vehicles,) int64, -1 for vehicles without a target lane (the ego)
+    timers: np.ndarray  # (vehicles,)
+    traffic: np.ndarray  # int64 indices of the traffic vehicles
+    lane_changing: np.ndarray  # (traffic,) bool: enable_lane_change
+    action_params: np.ndarray  # (traffic, sim.core.substep.PARAMETERS)
+    mobil_params: np.ndarray  # (traffic, sim.core.mobil.PARAMETERS)
+    route_lanes: np.ndarray  # (traffic,) int64: the lane index of the route's first road, -1: any
+    points: np.ndarray  # (entities, 2)
+    headings: np.ndarray  # (entities,)
+    speeds: np.ndarray  # (entities,)
+    body: np.ndarray  # (entities, 6)
+    target_speeds: np.ndarray  # (entities,)
+    searchable: np.ndarray  # (entities,) bool
+
+    @classmethod
+    def gather(cls, vehicles: list, objects: list, traffic_class: type, arrays: RoadArrays,
+               searchable: np.ndarray) -> TrafficArrays:
+        index = arrays.table.index
+        state = np.array([[v.position[0], v.position[1], v.heading, v.speed, v.action["acceleration"],
+                           v.action["steering"], v.LENGTH, v.crashed, v.MIN_SPEED, v.MAX_SPEED,
+                           *(v.impact if v.impact is not None else (0.0, 0.0)), v.impact is not None]
+                          for v in vehicles], dtype=np.float64).reshape(-1, 13)
+        traffic = [i for i, v in enumerate(vehicles) if type(v) is traffic_class]
+        cars = [vehicles[i] for i in traffic]
+        entities = vehicles + objects
+        body = np.array([[e.position[0], e.position[1], e.heading, e.speed, e.LENGTH, e.WIDTH] for e in entities],
+                        dtype=np.float64).reshape(-1, 6)
+        is_traffic = np.zeros(len(vehicles), dtype=bool)
+        is_traffic[traffic] = True
+        return cls(
+            vehicles=list(vehicles), objects=list(objects), state=state,
+            lanes=np.array([index[v.lane_index] for v in vehicles], dtype=np.int64),
+            targets=np.array([index[v.target_lane_index] if t else -1 for v, t in zip(vehicles, is_traffic,
+                                                                                        strict=True)], dtype=np.int64),
+            timers=np.array([v.timer if t else 0.0 for v, t in zip(vehicles, is_traffic, strict=True)],
+                            dtype=np.float64),
+            traffic=np.array(traffic, dtype=np.int64),
+            lane_changing=np.array([v.enable_lane_change for v in cars], dtype=bool),
+            action_params=np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
+                                     v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
+                                     v.MAX_STEERING_ANGLE] for v in cars], dtype=np.float64).reshape(-1, 12),
+            mobil_params=np.array([[v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED, v.TIME_WANTED,
+                                    v.POLITENESS, v.LANE_CHANGE_DELAY, v.LANE_CHANGE_MIN_ACC_GAIN,
+                                    v.LANE_CHANGE_MAX_BRAKING_IMPOSED] for v in cars], dtype=np.float64).reshape(-1, 9),
+            route_lanes=np.array([route_lane(v) for v in cars], dtype=np.int64),
+            points=np.ascontiguousarray(body[:, :2]), headings=body[:, HEADING].copy(), speeds=body[:, SPEED].copy(),
+            body=body,
+            target_speeds=np.array([getattr(e, "target_speed", 0.0) if i < len(vehicles) else 0.0
+                                    for i, e in enumerate(entities)], dtype=np.float64),
+            searchable=searchable,
+        )
+
+    def describes(self, vehicles: list, objects: list) -> bool:
+        """Whether these are still the road's entities (cheap: their counts)."""
+        return len(vehicles) == len(self.vehicles) and len(objects) == len(self.objects)
+
+    def moved(self) -> None:
+        """Copy the vehicles' new positions, headings and speeds into the per-entity arrays."""
+        n = len(self.vehicles)
+        self.points[:n] = self.state[:, :2]
+        self.headings[:n] = self.state[:, HEADING]
+        self.speeds[:n] = self.state[:, SPEED]
+        self.body[:n, :4] = self.state[:, :4]
+
+    def follow_road(self, i: int, n: int, arrays: RoadArrays) -> None:
+        """Vehicle i's (traffic vehicle n's) `follow_road`, on its object brought up to date first."""
+        vehicle = self.vehicles[i]
+        vehicle.position[0], vehicle.position[1] = self.state[i, X], self.state[i, Y]
+        vehicle.target_lane_index = arrays.table.keys[self.targets[i]]
+        vehicle.follow_road()
+        self.targets[i] = arrays.table.index[vehicle.target_lane_index]
+        self.route_lanes[n] = route_lane(vehicle)
+
+    def scatter(self, arrays: RoadArrays, traffic_class: type) -> None:
+        """Write the vehicles' state back into their objects (the objects' own collisions were written
+        as they happened)."""
+        keys, lanes = arrays.table.keys, arrays.lanes
+        for vehicle, row, lane, target, timer in zip(self.vehicles, self.state.tolist(), self.lanes.tolist(),
+                                                     self.targets.tolist(), self.timers.tolist(), strict=True):
+            vehicle.position[0], vehicle.position[1] = row[X], row[Y]
+            vehicle.heading, vehicle.speed = row[HEADING], row[SPEED]
+            vehicle.action["acceleration"], vehicle.action["steering"] = row[ACCELERATION], row[STEERING]
+            vehicle.crashed = row[CRASHED] != 0.0
+            vehicle.impact = np.array([row[IMPACT_X], row[IMPACT_Y]]) if row[HAS_IMPACT] != 0.0 else None
+            vehicle.lane_index, vehicle.lane = keys[lane], lanes[lane]
+            if type(vehicle) is traffic_class:
+                vehicle.target_lane_index, vehicle.timer = keys[target], timer
+
+
+def route_lane(vehicle) -> int:
+    """The lane index the route asks for on its first road (-1: any), as MOBIL reads it."""
+    route = vehicle.route
+    return route[0][2] if route and route[0][2] is not None else -1
