@@ -495,9 +495,18 @@ class FastRoad(RegulatedRoad, SpatialRoad):
                          np.array([v.WIDTH for v in self.vehicles], dtype=np.float64), first, second).tolist()
 
     def enforce_road_rules(self) -> None:
-        """highway-env's rule, evaluated only for pairs that can meet within the horizon (on the
-        vehicle objects: held arrays are written back first)."""
-        self._scatter()
+        """`_enforce_road_rules` on the vehicle objects: held arrays are written back first and held
+        on, with the target speeds it sets read back."""
+        held = self._held
+        if held is not None:
+            held.scatter(RoadArrays.of(self.network), TrafficVehicle)
+            self._cache_key = None
+        self._enforce_road_rules()
+        if held is not None:
+            held.read_target_speeds()
+
+    def _enforce_road_rules(self) -> None:
+        """highway-env's rule, evaluated only for pairs that can meet within the horizon."""
         for v in self.vehicles:
             if getattr(v, "is_yielding", False):
                 if v.yield_timer >= self.YIELD_DURATION * self.REGULATION_FREQUENCY:

@@ -105,6 +105,12 @@ class TrafficArrays:
         self.targets[i] = arrays.table.index[vehicle.target_lane_index]
         self.route_lanes[n] = route_lane(vehicle)
 
+    def read_target_speeds(self) -> None:
+        """Re-read the traffic's target speeds from the objects (the right of way sets them)."""
+        speeds = [self.vehicles[i].target_speed for i in self.traffic.tolist()]
+        self.action_params[:, 0] = speeds
+        self.target_speeds[self.traffic] = speeds
+
     def scatter(self, arrays: RoadArrays, traffic_class: type) -> None:
         """Write the vehicles' state back into their objects (the objects' own collisions were written
         as they happened)."""
