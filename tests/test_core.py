@@ -222,10 +222,10 @@ def test_lane_changes_match_highway_env_mobil(task):
         del road.neighbour_vehicles
         for v, (target, timer) in zip(traffic, before, strict=True):
             v.target_lane_index, v.timer = target, timer
-        acting = np.array([not v.crashed for v in traffic])
+        acting = [not v.crashed for v in traffic]
         held = road._traffic_arrays(arrays)  # the road's vehicles gathered into arrays
         assert held.traffic.tolist() == every
-        road._change_lanes(held, arrays, held.targets[held.traffic], acting)
+        road._act_traffic(held, arrays, held.targets[held.traffic])
         road._scatter()
         assert [(v.target_lane_index, v.timer) for v in traffic] == expected
         decided += sum(acting)

@@ -29,13 +29,11 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
-from mtsafe_bench.sim.core.collisions import collide
-from mtsafe_bench.sim.core.mobil import LANE_CHANGE_DELAY, lane_changes
+from mtsafe_bench.sim.core.fused import act_traffic, at_lane_end, move_and_collide
 from mtsafe_bench.sim.core.regulation import conflicts, predict
 from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.search import neighbours_of
-from mtsafe_bench.sim.core.substep import after_end, move_vehicles, traffic_actions
-from mtsafe_bench.sim.traffic_arrays import ACCELERATION, CRASHED, HAS_IMPACT, IMPACT_X, STEERING, TrafficArrays
+from mtsafe_bench.sim.traffic_arrays import TrafficArrays
 
 
 @dataclass(frozen=True)
@@ -303,8 +301,9 @@ class SpatialRoad(Road):
 
     def act(self) -> None:
         """`Road.act`: each traffic vehicle's road following in Python, in the vehicles' order (it may
-        draw from the road's generator), then their lane changes (MOBIL), in that order too, and all
-        their steering and IDM, in two compiled calls. The split keeps highway-env's results: a
+        draw from the road's generator; which vehicles are at a lane's end is one compiled call), then
+        their lane changes (MOBIL), in that order too, and all their steering and IDM, in one more
+        compiled call. The split keeps highway-env's results: a
         vehicle's steering and acceleration are read by no other's decisions within the same
         substep, and `sim.core.mobil` replays the order in which the decisions read each other. The
         ego's own `act()` (no action given) changes nothing and is not called."""
@@ -312,72 +311,22 @@ class SpatialRoad(Road):
         if arrays is None:
             return super().act()
         held = self._traffic_arrays(arrays)
-        traffic = held.traffic
-        before = held.targets[traffic]  # the targets before this substep's road following
-        acting = held.state[traffic, CRASHED] == 0.0  # a wreck keeps its last action
-        rows = traffic[acting]
-        if rows.size:
-            ending = after_end(arrays.table.rows, held.targets[rows], held.points, rows)
-            for n in np.flatnonzero(acting)[ending].tolist():
-                held.follow_road(int(traffic[n]), n, arrays)
-            self._change_lanes(held, arrays, before, acting)
-            search = arrays.search
-            steering, acceleration = traffic_actions(
-                arrays.table.rows, search.start, search.lanes, search.offsets, held.points, held.headings,
-                held.speeds, held.searchable, rows, held.lanes[rows], held.targets[rows],
-                held.action_params[acting])
-            held.state[rows, STEERING], held.state[rows, ACCELERATION] = steering, acceleration
+        before = held.targets[held.traffic]  # the targets before this substep's road following
+        for n in at_lane_end(arrays.table.rows, held.targets, held.points, held.state, held.traffic).tolist():
+            held.follow_road(int(held.traffic[n]), n, arrays)
+        self._act_traffic(held, arrays, before)
         self._done()
 
-    def _change_lanes(self, held: TrafficArrays, arrays: RoadArrays, before: np.ndarray, acting: np.ndarray) -> None:
-        """Every acting traffic vehicle's `change_lane_policy`: which ones decide (a lane change under
-        way within its road, which may abort; one due with a lane beside; due without one: its timer
-        restarts) as arrays, the decisions in one compiled call (`sim.core.mobil`). `before` holds
-        the target lanes from before `follow_road`."""
-        traffic = held.traffic
-        lane, target = held.lanes[traffic], held.targets[traffic]
-        free = acting & held.lane_changing
-        changing = lane != target
-        deciding = free & changing & (arrays.road[lane] == arrays.road[target])
-        due = free & ~changing & (held.timers[traffic] > held.mobil_params[:, LANE_CHANGE_DELAY])
-        beside = arrays.beside[lane]
-        held.timers[traffic[due & ~beside]] = 0.0
-        deciding |= due & beside
-        if not deciding.any():
-            return
-        n_vehicles = len(held.vehicles)
-        entity_lanes = np.zeros(len(held.points), dtype=np.int64)  # an obstacle's is never read
-        entity_lanes[:n_vehicles] = held.lanes
-        targets, timers = before.copy(), held.timers[traffic]
+    @staticmethod
+    def _act_traffic(held: TrafficArrays, arrays: RoadArrays, before: np.ndarray) -> None:
+        """The traffic's lane changes (MOBIL), steering and IDM after its road following, in one
+        compiled call (`sim.core.fused.act_traffic`); `before`: the traffic's target lane rows from
+        before the road following."""
         search = arrays.search
-        lane_changes(arrays.table.rows, arrays.road, arrays.lane_id, arrays.side, search.start, search.lanes,
-                     search.offsets, held.points, held.headings, held.speeds, held.searchable, held.target_speeds,
-                     entity_lanes, np.arange(len(entity_lanes)) < n_vehicles, traffic, deciding, targets, target,
-                     timers, held.route_lanes, held.mobil_params)
-        held.targets[traffic], held.timers[traffic] = targets, timers
-
-    def _collide(self, held: TrafficArrays, dt: float) -> None:
-        """The collision pass of `step` in one compiled call (`sim.core.collisions.collide`)."""
-        n_vehicles = len(held.vehicles)
-        crashed, impact, has_impact = collide(held.body, n_vehicles, dt)
-        for k in np.flatnonzero(crashed | has_impact).tolist():
-            if k < n_vehicles:
-                if crashed[k]:
-                    held.state[k, CRASHED] = 1.0
-                if has_impact[k]:
-                    held.state[k, IMPACT_X:HAS_IMPACT], held.state[k, HAS_IMPACT] = impact[k], 1.0
-                continue
-            entity = held.objects[k - n_vehicles]
-            if crashed[k]:
-                entity.crashed = True
-            if has_impact[k]:
-                entity.impact = impact[k].copy()
-
-    def _move(self, held: TrafficArrays, arrays: RoadArrays, dt: float) -> None:
-        """Every vehicle's `step` (the compiled `move_vehicles`) and the traffic's lane-change timers."""
-        move_vehicles(arrays.table.rows, arrays.candidate_start, arrays.candidates, held.state, held.lanes, dt)
-        held.timers[held.traffic] += dt  # IDMVehicle.step
-        held.moved()
+        act_traffic(arrays.table.rows, arrays.road, arrays.lane_id, arrays.side, arrays.beside, search.start,
+                    search.lanes, search.offsets, held.points, held.headings, held.speeds, held.searchable,
+                    held.target_speeds, held.state, held.lanes, held.targets, held.timers, held.traffic, before,
+                    held.lane_changing, held.route_lanes, held.mobil_params, held.action_params)
 
     def close_pairs(self, reach: np.ndarray) -> list[tuple[int, int]]:
         """Index pairs (i < j) of vehicles closer than reach[i] + reach[j]."""
@@ -393,9 +342,16 @@ class SpatialRoad(Road):
         arrays = self.compiled_vehicles()
         if arrays is not None:
             held = self._traffic_arrays(arrays)
-            self._move(held, arrays, dt)
-            if self._plain_objects():
-                self._collide(held, dt)
+            plain = self._plain_objects()  # the compiled collision pass knows obstacles only
+            crashed, impact, has_impact = move_and_collide(
+                arrays.table.rows, arrays.candidate_start, arrays.candidates, held.state, held.lanes, held.timers,
+                held.traffic, held.points, held.headings, held.speeds, held.body, dt, plain)
+            if plain:
+                for k in np.flatnonzero(crashed | has_impact).tolist():
+                    if crashed[k]:
+                        held.objects[k].crashed = True
+                    if has_impact[k]:
+                        held.objects[k].impact = impact[k].copy()
                 self._done()
                 return
             self._scatter()

@@ -88,14 +88,6 @@ class TrafficArrays:
         """Whether these are still the road's entities (cheap: their counts)."""
         return len(vehicles) == len(self.vehicles) and len(objects) == len(self.objects)
 
-    def moved(self) -> None:
-        """Copy the vehicles' new positions, headings and speeds into the per-entity arrays."""
-        n = len(self.vehicles)
-        self.points[:n] = self.state[:, :2]
-        self.headings[:n] = self.state[:, HEADING]
-        self.speeds[:n] = self.state[:, SPEED]
-        self.body[:n, :4] = self.state[:, :4]
-
     def follow_road(self, i: int, n: int, arrays: RoadArrays) -> None:
         """Vehicle i's (traffic vehicle n's) `follow_road`, on its object brought up to date first."""
         vehicle = self.vehicles[i]

@@ -159,3 +159,4 @@ def move_vehicles(rows: np.ndarray, candidate_start: np.ndarray, candidates: np.
                 if d < best:
                     best, best_lane = d, k
         lane[i] = best_lane
+
