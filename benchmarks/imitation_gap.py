@@ -18,12 +18,16 @@ end is above, else "undecided") and at least 80% arrivals. Results are cached in
 run, so a second call only prints. `--trajectories N` trains on N trajectories per task instead of
 the preset's (a point of the data-scaling curve; the first N of a larger cached dataset are those
 N, so after `datasets build --preset full` every smaller point is cut from it without collecting);
-`--config steps=N` gives a point of the training-steps curve.
+`--config steps=N` gives a point of the training-steps curve. Each call also writes its points
+(per difficulty: failures, arrivals, truncations, reward with its interval) into `--out`'s
+`points.jsonl`, replacing an earlier call's with the same agent, data size and settings: the raw
+file `benchmarks/scaling_figure.py` draws the curves from.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -32,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from mtsafe_bench.cli import _parse_config
+from mtsafe_bench.common.files import atomic_write_text
 from mtsafe_bench.datasets import Preset, build, resolve_preset
 from mtsafe_bench.eval.protocols import RUN_PRESETS, get_run_preset
 from mtsafe_bench.eval.results import read_results
@@ -116,7 +121,7 @@ def main() -> None:
     frame["failed"] = frame["crashed"] | frame["off_road"]
     frame["normalised"] = (frame["reward"] - frame["reward_min"]) / (frame["reward_max"] - frame["reward_min"])
 
-    rows = []
+    rows, points = [], []
     groups = [(t, [t]) for t in tasks] + [(f"{s.title()} (all)", [t for t in tasks if get_task(t).scenario == s])
                                           for s in dict.fromkeys(get_task(t).scenario for t in tasks)]
     for label, members in groups:
@@ -133,16 +138,33 @@ def main() -> None:
         row[f"{learned} truncated"] = int(part["truncated"].sum())
         row[f"{learned} failures by kind"] = ", ".join(f"{k} {v}" for k, v in Counter(part["failure"][part["failed"]])
                                                     .most_common()) or "-"
-        if len(members) > 1:
+        if label not in tasks:  # a difficulty: its verdict and its point
             row["target"] = verdict(int(part["failed"].sum()), len(part), k_data / max(n_data, 1),
                                     int(part["arrived"].sum()))
+            points.append({"group": label, "data_failed": k_data, "data_episodes": n_data,
+                           "failed": int(part["failed"].sum()), "episodes": len(part),
+                           "arrived": int(part["arrived"].sum()), "truncated": int(part["truncated"].sum()),
+                           "reward": float(part["normalised"].mean()), "reward_interval": [low, high]})
         rows.append(row)
     table = pd.DataFrame(rows)
     with pd.option_context("display.max_colwidth", None, "display.width", 250):
         print(table.to_string(index=False))
     out = args.out / "imitation_gap.csv"
     table.to_csv(out, index=False)
-    print(f"\nwritten to {out}")
+    trajectories = resolve_preset(RUN_PRESETS[preset].dataset).episodes
+    key = {"agent": learned, "preset": args.preset, "trajectories": trajectories, "config": config or {},
+           "seeds": args.seeds, "select": args.select, "tasks": tasks}
+    write_points(args.out / "points.jsonl", key, points)
+    print(f"\nwritten to {out} and {args.out / 'points.jsonl'}")
+
+
+def write_points(path: Path, key: dict, points: list[dict]) -> None:
+    """Replace the points of `key` (agent, data size, settings) in the JSON-lines file `path`."""
+    kept = []
+    if path.exists():
+        kept = [line for line in path.read_text().splitlines()
+                if line.strip() and {k: json.loads(line).get(k) for k in key} != key]
+    atomic_write_text(path, "".join(line + "\n" for line in kept + [json.dumps({**key, **p}) for p in points]))
 
 
 if __name__ == "__main__":

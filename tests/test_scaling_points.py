@@ -1,0 +1,50 @@
+"""The raw points of the scaling curves (benchmarks/imitation_gap.py) and their figure."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def point(group: str, failed: int) -> dict:
+    return {"group": group, "data_failed": 1, "data_episodes": 30, "failed": failed, "episodes": 20,
+            "arrived": 20 - failed, "truncated": 0, "reward": 0.5, "reward_interval": [0.4, 0.6]}
+
+
+def test_points_of_a_call_replace_the_same_calls_and_keep_the_others(tmp_path):
+    gap = load("imitation_gap")
+    path = tmp_path / "points.jsonl"
+    key = {"agent": "mtcdt", "preset": "cpu", "trajectories": 30, "config": {}, "seeds": 1, "select": False,
+           "tasks": ["EasyMean"]}
+    other = {**key, "trajectories": 100}
+    gap.write_points(path, key, [point("Easy (all)", 5)])
+    gap.write_points(path, other, [point("Easy (all)", 2)])
+    gap.write_points(path, key, [point("Easy (all)", 1)])  # the same point measured again
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    assert sorted((r["trajectories"], r["failed"]) for r in rows) == [(30, 1), (100, 2)]
+
+
+def test_the_figures_draw_a_series_per_agent_and_setting(tmp_path, capsys):
+    gap, figure = load("imitation_gap"), load("scaling_figure")
+    path = tmp_path / "points.jsonl"
+    base = {"agent": "mtcdt", "preset": "cpu", "config": {}, "seeds": 1, "select": False, "tasks": ["EasyMean"]}
+    for n, failed in ((30, 5), (100, 2)):
+        gap.write_points(path, {**base, "trajectories": n}, [point("Easy (all)", failed)])
+    for steps in (2000, 4000):
+        gap.write_points(path, {**base, "trajectories": 100, "config": {"steps": steps}}, [point("Easy (all)", 3)])
+    sys.argv = ["scaling_figure", "--points", str(path), "--out", str(tmp_path)]
+    figure.main()
+    out = capsys.readouterr().out
+    assert (tmp_path / "agent_scaling_data.png").stat().st_size > 0
+    assert "agent_scaling_data.png (3 series)" in out  # 8000 steps (the preset's), 2000 and 4000
+    assert "agent_scaling_steps.png (1 series)" in out  # mtcdt at 100 trajectories: 2000, 4000, 8000
