@@ -116,8 +116,10 @@ def main() -> None:
         plan = run(agent, "standard", preset, config=config if trained else None, root=args.out,
                    workers=args.workers, seeds=seeds, tasks=tasks, episodes=args.episodes,
                    select=trained and args.select)
-        records += [r for r in read_results(plan.results_path) if r["episode"] < args.episodes and r["seed"] in seeds]
-    frame = pd.DataFrame(records).drop_duplicates(["agent", "task", "seed", "episode"])
+        # a training-config override renames the agent in its records (`cdcp[steps=3000]`): keyed by `arm`
+        records += [{**r, "arm": agent} for r in read_results(plan.results_path)
+                    if r["episode"] < args.episodes and r["seed"] in seeds]
+    frame = pd.DataFrame(records).drop_duplicates(["arm", "task", "seed", "episode"])
     frame["failed"] = frame["crashed"] | frame["off_road"]
     frame["normalised"] = (frame["reward"] - frame["reward_min"]) / (frame["reward_max"] - frame["reward_min"])
 
@@ -129,10 +131,10 @@ def main() -> None:
         n_data = sum(data[t][1] for t in members)
         row = {"tasks": label, "data fail": rate_text(k_data, n_data)}
         for agent in (SCRIPTED, learned):
-            part = frame[(frame["agent"] == agent) & frame["task"].isin(members)]
+            part = frame[(frame["arm"] == agent) & frame["task"].isin(members)]
             row[f"{agent} fail"] = rate_text(int(part["failed"].sum()), len(part))
             row[f"{agent} arrived"] = f"{part['arrived'].mean():.0%}"
-        part = frame[(frame["agent"] == learned) & frame["task"].isin(members)]
+        part = frame[(frame["arm"] == learned) & frame["task"].isin(members)]
         low, high = reward_interval(part, members)
         row[f"{learned} normalised reward"] = f"{part['normalised'].mean():.2f} [{low:.2f}, {high:.2f}]"
         row[f"{learned} truncated"] = int(part["truncated"].sum())

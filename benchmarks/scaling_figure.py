@@ -96,7 +96,8 @@ def main() -> None:
     points = read_points(args.points)
 
     def label(p: dict, extra: str) -> str:
-        return " ".join(part for part in (p["agent"], p["setting"], extra, f"seeds {p['seeds']}") if part)
+        seeds = f"{p['seeds']} seed" + "s" * (p["seeds"] > 1)
+        return " ".join(part for part in (p["agent"], p["setting"], extra, seeds) if part)
 
     draw(points, "trajectories", lambda p: label(p, f"{p['steps']} steps"), args.out / "agent_scaling_data.png",
          "training trajectories per task", data_line=True, least=1)
