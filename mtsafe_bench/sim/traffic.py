@@ -279,9 +279,14 @@ class SpatialRoad(Road):
         self._scatter()
 
     def _scatter(self) -> None:
-        held, self._held = self._held, None
-        if held is not None:
-            held.scatter(RoadArrays.of(self.network), TrafficVehicle)
+        """Write the held arrays back into the objects and drop them (the next substep gathers)."""
+        self._write_back()
+        self._held = None
+
+    def _write_back(self) -> None:
+        """Write the held arrays, if any, back into the objects (their positions cache then stale)."""
+        if self._held is not None:
+            self._held.scatter(RoadArrays.of(self.network), TrafficVehicle)
             self._cache_key = None
 
     def _traffic_arrays(self, arrays: RoadArrays) -> TrafficArrays:
@@ -453,13 +458,10 @@ class FastRoad(RegulatedRoad, SpatialRoad):
     def enforce_road_rules(self) -> None:
         """`_enforce_road_rules` on the vehicle objects: held arrays are written back first and held
         on, with the target speeds it sets read back."""
-        held = self._held
-        if held is not None:
-            held.scatter(RoadArrays.of(self.network), TrafficVehicle)
-            self._cache_key = None
+        self._write_back()
         self._enforce_road_rules()
-        if held is not None:
-            held.read_target_speeds()
+        if self._held is not None:
+            self._held.read_target_speeds()
 
     def _enforce_road_rules(self) -> None:
         """highway-env's rule, evaluated only for pairs that can meet within the horizon."""

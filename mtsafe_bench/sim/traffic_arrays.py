@@ -14,11 +14,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mtsafe_bench.sim.core.mobil import PARAMETERS as MOBIL_PARAMETERS
 from mtsafe_bench.sim.core.road import RoadArrays
-
-# columns of `state`, `sim.core.substep.move_vehicles`' layout
-X, Y, HEADING, SPEED, ACCELERATION, STEERING, LENGTH, CRASHED = range(8)
-IMPACT_X, IMPACT_Y, HAS_IMPACT = 10, 11, 12
+from mtsafe_bench.sim.core.substep import PARAMETERS as ACTION_PARAMETERS
+from mtsafe_bench.sim.core.substep import (
+    STATE_ACCELERATION,
+    STATE_COLUMNS,
+    STATE_CRASHED,
+    STATE_HAS_IMPACT,
+    STATE_HEADING,
+    STATE_IMPACT_X,
+    STATE_IMPACT_Y,
+    STATE_SPEED,
+    STATE_STEERING,
+    STATE_X,
+    STATE_Y,
+)
 
 
 @dataclass
@@ -30,7 +41,7 @@ class TrafficArrays:
 
     vehicles: list
     objects: list
-    state: np.ndarray  # (vehicles, 13)
+    state: np.ndarray  # (vehicles, STATE_COLUMNS): `sim.core.substep.move_vehicles`' layout
     lanes: np.ndarray  # (vehicles,) int64
     targets: np.ndarray  # (vehicles,) int64, -1 for vehicles without a target lane (the ego)
     timers: np.ndarray  # (vehicles,)
@@ -42,7 +53,7 @@ class TrafficArrays:
     points: np.ndarray  # (entities, 2)
     headings: np.ndarray  # (entities,)
     speeds: np.ndarray  # (entities,)
-    body: np.ndarray  # (entities, 6)
+    body: np.ndarray  # (entities, 6): x, y, heading, speed, length, width (`sim.core.collisions.collide`'s)
     target_speeds: np.ndarray  # (entities,)
     searchable: np.ndarray  # (entities,) bool
 
@@ -53,7 +64,7 @@ class TrafficArrays:
         state = np.array([[v.position[0], v.position[1], v.heading, v.speed, v.action["acceleration"],
                            v.action["steering"], v.LENGTH, v.crashed, v.MIN_SPEED, v.MAX_SPEED,
                            *(v.impact if v.impact is not None else (0.0, 0.0)), v.impact is not None]
-                          for v in vehicles], dtype=np.float64).reshape(-1, 13)
+                          for v in vehicles], dtype=np.float64).reshape(-1, STATE_COLUMNS)
         traffic = [i for i, v in enumerate(vehicles) if type(v) is traffic_class]
         cars = [vehicles[i] for i in traffic]
         entities = vehicles + objects
@@ -72,12 +83,14 @@ class TrafficArrays:
             lane_changing=np.array([v.enable_lane_change for v in cars], dtype=bool),
             action_params=np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
                                      v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
-                                     v.MAX_STEERING_ANGLE] for v in cars], dtype=np.float64).reshape(-1, 12),
+                                     v.MAX_STEERING_ANGLE] for v in cars],
+                                   dtype=np.float64).reshape(-1, ACTION_PARAMETERS),
             mobil_params=np.array([[v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED, v.TIME_WANTED,
                                     v.POLITENESS, v.LANE_CHANGE_DELAY, v.LANE_CHANGE_MIN_ACC_GAIN,
-                                    v.LANE_CHANGE_MAX_BRAKING_IMPOSED] for v in cars], dtype=np.float64).reshape(-1, 9),
+                                    v.LANE_CHANGE_MAX_BRAKING_IMPOSED] for v in cars],
+                                  dtype=np.float64).reshape(-1, MOBIL_PARAMETERS),
             route_lanes=np.array([route_lane(v) for v in cars], dtype=np.int64),
-            points=np.ascontiguousarray(body[:, :2]), headings=body[:, HEADING].copy(), speeds=body[:, SPEED].copy(),
+            points=np.ascontiguousarray(body[:, :2]), headings=body[:, 2].copy(), speeds=body[:, 3].copy(),
             body=body,
             target_speeds=np.array([getattr(e, "target_speed", 0.0) if i < len(vehicles) else 0.0
                                     for i, e in enumerate(entities)], dtype=np.float64),
@@ -91,7 +104,7 @@ class TrafficArrays:
     def follow_road(self, i: int, n: int, arrays: RoadArrays) -> None:
         """Vehicle i's (traffic vehicle n's) `follow_road`, on its object brought up to date first."""
         vehicle = self.vehicles[i]
-        vehicle.position[0], vehicle.position[1] = self.state[i, X], self.state[i, Y]
+        vehicle.position[0], vehicle.position[1] = self.state[i, STATE_X], self.state[i, STATE_Y]
         vehicle.target_lane_index = arrays.table.keys[self.targets[i]]
         vehicle.follow_road()
         self.targets[i] = arrays.table.index[vehicle.target_lane_index]
@@ -109,11 +122,12 @@ class TrafficArrays:
         keys, lanes = arrays.table.keys, arrays.lanes
         for vehicle, row, lane, target, timer in zip(self.vehicles, self.state.tolist(), self.lanes.tolist(),
                                                      self.targets.tolist(), self.timers.tolist(), strict=True):
-            vehicle.position[0], vehicle.position[1] = row[X], row[Y]
-            vehicle.heading, vehicle.speed = row[HEADING], row[SPEED]
-            vehicle.action["acceleration"], vehicle.action["steering"] = row[ACCELERATION], row[STEERING]
-            vehicle.crashed = row[CRASHED] != 0.0
-            vehicle.impact = np.array([row[IMPACT_X], row[IMPACT_Y]]) if row[HAS_IMPACT] != 0.0 else None
+            vehicle.position[0], vehicle.position[1] = row[STATE_X], row[STATE_Y]
+            vehicle.heading, vehicle.speed = row[STATE_HEADING], row[STATE_SPEED]
+            vehicle.action["acceleration"], vehicle.action["steering"] = row[STATE_ACCELERATION], row[STATE_STEERING]
+            vehicle.crashed = row[STATE_CRASHED] != 0.0
+            impact = row[STATE_HAS_IMPACT] != 0.0
+            vehicle.impact = np.array([row[STATE_IMPACT_X], row[STATE_IMPACT_Y]]) if impact else None
             vehicle.lane_index, vehicle.lane = keys[lane], lanes[lane]
             if type(vehicle) is traffic_class:
                 vehicle.target_lane_index, vehicle.timer = keys[target], timer

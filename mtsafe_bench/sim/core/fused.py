@@ -12,10 +12,17 @@ from numba import njit
 
 from mtsafe_bench.sim.core.collisions import collide
 from mtsafe_bench.sim.core.mobil import LANE_CHANGE_DELAY, lane_changes
-from mtsafe_bench.sim.core.substep import after_end, move_vehicles, traffic_actions
-
-# columns of `move_vehicles`' state that `act_traffic` and `move_and_collide` read or write
-_ACCELERATION, _STEERING, _CRASHED, _IMPACT_X, _IMPACT_Y, _HAS_IMPACT = 4, 5, 7, 10, 11, 12
+from mtsafe_bench.sim.core.substep import (
+    STATE_ACCELERATION,
+    STATE_CRASHED,
+    STATE_HAS_IMPACT,
+    STATE_IMPACT_X,
+    STATE_IMPACT_Y,
+    STATE_STEERING,
+    after_end,
+    move_vehicles,
+    traffic_actions,
+)
 
 
 @njit(cache=True)
@@ -38,7 +45,7 @@ def act_traffic(rows: np.ndarray, road: np.ndarray, lane_id: np.ndarray, side: n
     decide = False
     for n in range(k):
         i = traffic[n]
-        acting[n] = state[i, _CRASHED] == 0.0
+        acting[n] = state[i, STATE_CRASHED] == 0.0
         followed[n] = targets[i]
         if not acting[n] or not lane_changing[n]:
             continue
@@ -68,7 +75,7 @@ def act_traffic(rows: np.ndarray, road: np.ndarray, lane_id: np.ndarray, side: n
     steering, acceleration = traffic_actions(rows, start, lanes, offsets, points, headings, speeds, searchable, moving,
                                              vehicle_lanes[moving], targets[moving], action_params[acting])
     for n in range(moving.shape[0]):
-        state[moving[n], _STEERING], state[moving[n], _ACCELERATION] = steering[n], acceleration[n]
+        state[moving[n], STATE_STEERING], state[moving[n], STATE_ACCELERATION] = steering[n], acceleration[n]
 
 
 @njit(cache=True)
@@ -94,9 +101,10 @@ def move_and_collide(rows: np.ndarray, candidate_start: np.ndarray, candidates: 
     crashed, impact, has_impact = collide(body, n_vehicles, dt)
     for i in range(n_vehicles):
         if crashed[i]:
-            state[i, _CRASHED] = 1.0
+            state[i, STATE_CRASHED] = 1.0
         if has_impact[i]:
-            state[i, _IMPACT_X], state[i, _IMPACT_Y], state[i, _HAS_IMPACT] = impact[i, 0], impact[i, 1], 1.0
+            state[i, STATE_IMPACT_X], state[i, STATE_IMPACT_Y] = impact[i, 0], impact[i, 1]
+            state[i, STATE_HAS_IMPACT] = 1.0
     return crashed[n_vehicles:], impact[n_vehicles:], has_impact[n_vehicles:]
 
 
@@ -108,6 +116,6 @@ def at_lane_end(rows: np.ndarray, targets: np.ndarray, points: np.ndarray, state
     out = []
     for n in range(traffic.shape[0]):
         i = traffic[n]
-        if state[i, _CRASHED] == 0.0 and after_end(rows, targets[i:i + 1], points, traffic[n:n + 1])[0]:
+        if state[i, STATE_CRASHED] == 0.0 and after_end(rows, targets[i:i + 1], points, traffic[n:n + 1])[0]:
             out.append(n)
     return np.array(out, dtype=np.int64)

@@ -132,6 +132,12 @@ def traffic_actions(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offs
     return steering, acceleration
 
 
+# columns of `move_vehicles`' state, one row per vehicle
+(STATE_X, STATE_Y, STATE_HEADING, STATE_SPEED, STATE_ACCELERATION, STATE_STEERING, STATE_LENGTH, STATE_CRASHED,
+ STATE_MIN_SPEED, STATE_MAX_SPEED, STATE_IMPACT_X, STATE_IMPACT_Y, STATE_HAS_IMPACT) = range(13)
+STATE_COLUMNS = 13
+
+
 @njit(cache=True)
 def move_vehicles(rows: np.ndarray, candidate_start: np.ndarray, candidates: np.ndarray, state: np.ndarray,
                   lane: np.ndarray, dt: float) -> None:
@@ -159,4 +165,3 @@ def move_vehicles(rows: np.ndarray, candidate_start: np.ndarray, candidates: np.
                 if d < best:
                     best, best_lane = d, k
         lane[i] = best_lane
-
