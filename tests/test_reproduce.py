@@ -32,9 +32,9 @@ def test_jobs_cover_every_experiment_and_train_each_model_once():
     assert "cdcp[keep_conditions=0.2] s2" not in by_label and "cdcp s2" in by_label  # figures: 2 seeds at cpu
     fewshot = [job for job in jobs if ("fewshot", "fewshot") in job.evaluations]
     assert {job.agent for job in fewshot} == {"cdcp", "cmtdiff"} and all(len(j.evaluations) == 1 for j in fewshot)
-    # 6 table agents x 3 seeds; the 2 few-shot models, 3 ablations and 3 other p_betas x 2 seeds (at cpu)
-    assert len(jobs) == len(TABLE_AGENTS) * 3 + (2 + 3 + 3) * 2
-    assert {job.seed for job in fewshot} == {0, 1}
+    # 6 table agents and the 2 few-shot models x 3 seeds; 3 ablations and 3 other p_betas x 2 seeds (at cpu)
+    assert len(jobs) == (len(TABLE_AGENTS) + 2) * 3 + (3 + 3) * 2
+    assert {job.seed for job in fewshot} == {0, 1, 2}
     # seed by seed, in experiment order within a seed: a stopped run has every experiment's seed 0
     assert [job.seed for job in jobs] == sorted(job.seed for job in jobs)
     assert [job.label for job in jobs[:3]] == ["cdcp s0", "mtcpq s0", "mtcoptidice s0"]
@@ -113,20 +113,20 @@ def test_the_front_page_names_each_seeds_selected_step():
 
 
 def test_experiments_with_fewer_episodes_read_only_theirs():
-    """At `cpu`, the experiments take the episodes their power needs (EVALUATION_EPISODES: Tables I-II
-    3, Table III 2 per threshold, the figures 6); CDCP's standard results serve Tables I-II and the
-    figures, so its job runs the most and each experiment reads only its own episodes."""
+    """At `cpu`, the experiments take their own episodes (EVALUATION_EPISODES: Tables I-III 10 per task
+    and threshold, the figures 15); CDCP's standard results serve Tables I-II and the figures, so its
+    job runs the most and each experiment reads only its own episodes."""
     from mtsafe_bench.eval.runner import plan_run
 
     cdcp = next(j for j in plan_jobs("cpu") if j.label == "cdcp s0")
-    assert protocol_episodes(cdcp, "cpu") == {"standard": 6, "thresholds": 2}
+    assert protocol_episodes(cdcp, "cpu") == {"standard": 15, "thresholds": 10}
     nocost = next(j for j in plan_jobs("cpu") if j.label == "cdcp-nocost s0")
-    assert protocol_episodes(nocost, "cpu") == {"standard": 6}
+    assert protocol_episodes(nocost, "cpu") == {"standard": 15}
     current = plan_run("cdcp", "standard", "cpu", select=True, tune=True).config_hash
     records = [{"agent": "cdcp", "config_hash": current, "protocol": "standard", "seed": 0, "episode": e}
-               for e in range(6)]
-    assert [r["episode"] for r in experiment_records(records, "tables", "cpu")] == [0, 1, 2]
-    assert len(experiment_records(records, "ablations", "cpu")) == 6
+               for e in range(15)]
+    assert [r["episode"] for r in experiment_records(records, "tables", "cpu")] == list(range(10))
+    assert len(experiment_records(records, "ablations", "cpu")) == 15
 
 
 def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
@@ -143,7 +143,7 @@ def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "cmtdd s2" in printed and "34 jobs of 5 experiments" in printed and "estimated" in printed
+    assert "cmtdd s2" in printed and "36 jobs of 5 experiments" in printed and "estimated" in printed
     assert not any(tmp_path.iterdir())
     # a model already trained under --out costs no training in the estimate
     from mtsafe_bench.eval.runner import plan_run

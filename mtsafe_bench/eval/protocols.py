@@ -76,8 +76,9 @@ RUN_PRESETS: dict[str, RunPreset] = {p.name: p for p in (
               curve_points=3),
     RunPreset("quick", dataset="quick", agent="quick", seeds=1, episodes=2),
     # the `cpu` datasets (300 trajectories per task: 6 cannot teach a cost condition); 3 episodes per task
-    # and seed (the protocols' 10 at `paper`) and 3 one-episode points per training curve keep the whole
-    # `reproduce --preset cpu` within 8 hours of 2 cores (~6.3 h by the dry run's estimate, docs/performance.md)
+    # and seed (the protocols' 10 at `paper`) and 3 one-episode points per training curve keep
+    # `mtsafe-bench run --preset cpu` short; `reproduce --preset cpu` evaluates the paper's 10 per task
+    # (reproduce.EVALUATION_EPISODES), ~7.2 h of 2 cores by the dry run's estimate (docs/performance.md)
     RunPreset("cpu", dataset="cpu", agent="cpu", episodes=3, curve_episodes=1, curve_points=3),
     RunPreset("paper", dataset="full", agent="paper"),
 )}

@@ -35,18 +35,18 @@ RAW_FOLDER = "raw"  # under a published leaderboard: the run's records its table
 # reproduce preset -> run preset (mtsafe_bench.eval.protocols.RUN_PRESETS)
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
-# Fewer training seeds for some experiments at a preset: at `cpu` the two figures and Table IV take 2
-# seeds (a mean and a spread), to bring the whole reproduction within 8 hours of 2 cores (the dry
-# run's estimate, docs/performance.md: ~6.3 h since generator 8); Tables I-III keep 3.
-SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2, "fewshot": 2}}
+# Fewer training seeds for some experiments at a preset: at `cpu` the two figures (ablations, p_beta)
+# take 2 seeds, each with more episodes; Tables I-IV keep the protocols' 3. With the episodes below
+# that is the paper's evaluation design (3 seeds x 10 episodes per task, 30 per task in the figures)
+# within 8 hours of 2 cores by the dry run's estimate (~7.2 h, docs/performance.md).
+SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2}}
 # Evaluation episodes per task (and threshold) and seed of some experiments at a preset, in place of
-# the run preset's (the protocols' 10 where time allows). At `cpu` they are chosen from the power the dry run prints
-# (`reproduce --dry-run`, from the generator-5 records): the ablation and p_beta claims need 7 to 375
-# episodes per task to be decided at their measured effects, Tables I-II rest on 9 (3 seeds x 3).
-# Evaluation is cheap next to training, so the figures' models get 6 per seed (12 per task, from 1)
-# and Table III 2 per threshold (from 1); the whole reproduction ~6.3 h on 2 workers by the dry run's
-# estimate (generator 8, the tuning step included).
-EVALUATION_EPISODES: dict[str, dict[str, int]] = {"cpu": {"tables": 3, "thresholds": 2, "ablations": 6, "p_beta": 6}}
+# the run preset's. At `cpu` the paper's 10 everywhere, 15 for the figures' 2 seeds (their claims need
+# 7 to 375 episodes per task by the dry run's power on the generator-5 records). Evaluation is cheap
+# next to training: one threshold's 90 episodes (10 per task) take a `cpu` CDCP job ~3 minutes of a
+# core, its training 15.
+EVALUATION_EPISODES: dict[str, dict[str, int]] = {"cpu": {"tables": 10, "thresholds": 10, "fewshot": 10,
+                                                          "ablations": 15, "p_beta": 15}}
 
 
 @dataclass(frozen=True)
@@ -184,16 +184,13 @@ STEP_SECONDS: dict[str, dict[str, float]] = {
     "MTCDTAgent": {"cpu": 0.14, "tiny": 0.01, "paper": 1.0},
 }
 DEFAULT_STEP_SECONDS = 0.05
-# Measured in the `cpu` run of 2026-12-15 evening (two jobs at once, one thread each, finished slots
-# dropped): a seed-0 table job's 81 evaluation episodes (curves, Tables I-II, Table III less its
-# shared threshold-25 ones) averaged 371 (CDCP), 519 (MTCDT) and 529 (MTCOptiDICE) steps, at
-# 0.014-0.021 s of one core per environment step with the objects simulation. Early snapshots' short
-# episodes are in those means; a broken model's are shorter still (CMTDD 152 steps, MTCPQ 4). Since
-# generator 8 (compiled traffic) `benchmarks/cdcp_speed.py --preset cpu` measures CDCP's agent at
-# 3.0 ms and the environments at 2.7 ms per environment step (HardMean, 10 episodes batched, 2
-# threads): 8 ms allows for one thread per job.
+# One core per environment step of an evaluation batch, the planner's `act` included:
+# `OMP_NUM_THREADS=1 python benchmarks/cdcp_speed.py --preset cpu` (HardMean, 10 episodes batched,
+# 2026-12-17, alone) measures CDCP's agent at 2.3 ms and the environments at 1.2 ms per environment
+# step; 4.5 ms allows for the other job on the second core. The task-ID baselines act faster and
+# broken models' episodes are shorter, so the estimate errs high for them.
 EPISODE_STEPS = 400
-EVAL_STEP_SECONDS = 0.008
+EVAL_STEP_SECONDS = 0.0045
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
