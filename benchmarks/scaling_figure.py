@@ -5,8 +5,8 @@
 Two figures, one column per difficulty, rows failure rate (collision or leaving the road), arrival
 rate and mean normalised reward, each with its 95% interval (Wilson; the reward's bootstrap):
 `agent_scaling_data.png` against training trajectories per task (a series per agent, evaluation
-setting and training steps; the behaviour data's failure rate dashed), `agent_scaling_steps.png`
-against training steps (a series per agent, setting and data size that has two or more). Nothing is
+setting, training steps and task set; the behaviour data's failure rate dashed), `agent_scaling_steps.png`
+against training steps (a series per agent, setting, data size and task set that has two or more). Nothing is
 trained or evaluated here: a point exists once `imitation_gap.py` measured it.
 """
 
@@ -64,11 +64,15 @@ def draw(points: list[dict], x: str, series_of, out: Path, xlabel: str, data_lin
                 estimates = [value(p, row) for p in part]
                 ax.errorbar(xs, [e[0] for e in estimates], capsize=3, marker="o", label=name,
                             yerr=[[e[0] - e[1] for e in estimates], [e[2] - e[0] for e in estimates]])
-            if data_line and row == "failed":
-                data = {p[x]: p["data_failed"] / max(p["data_episodes"], 1) for p in points if p["group"] == group}
-                if data:
-                    xs = sorted(data)
-                    ax.plot(xs, [data[v] for v in xs], "k--", label="behaviour data")
+            if data_line and row == "failed":  # one dashed line per task set: its data's failure rate
+                data = defaultdict(dict)
+                for p in points:
+                    if p["group"] == group:
+                        data[len(p["tasks"])][p[x]] = p["data_failed"] / max(p["data_episodes"], 1)
+                for (n_tasks, rates), style in zip(sorted(data.items()), ("k--", "k:", "k-."), strict=False):
+                    xs = sorted(rates)
+                    ax.plot(xs, [rates[v] for v in xs], style, marker="_", markersize=14,  # a lone point shows
+                            label=f"behaviour data, {n_tasks} tasks")
             ax.set_xscale("log")
             ax.grid(alpha=0.3)
             if r == 0:
@@ -97,7 +101,8 @@ def main() -> None:
 
     def label(p: dict, extra: str) -> str:
         seeds = f"{p['seeds']} seed" + "s" * (p["seeds"] > 1)
-        return " ".join(part for part in (p["agent"], p["setting"], extra, seeds) if part)
+        tasks = f"{len(p['tasks'])} tasks"  # a model trained on a subset is another series
+        return " ".join(part for part in (p["agent"], p["setting"], extra, tasks, seeds) if part)
 
     draw(points, "trajectories", lambda p: label(p, f"{p['steps']} steps"), args.out / "agent_scaling_data.png",
          "training trajectories per task", data_line=True, least=1)

@@ -42,9 +42,11 @@ def test_the_figures_draw_a_series_per_agent_and_setting(tmp_path, capsys):
         gap.write_points(path, {**base, "trajectories": n}, [point("Easy (all)", failed)])
     for steps in (2000, 4000):
         gap.write_points(path, {**base, "trajectories": 100, "config": {"steps": steps}}, [point("Easy (all)", 3)])
+    # trained on other tasks: a series of its own, not a second point of the same one
+    gap.write_points(path, {**base, "trajectories": 100, "tasks": ["EasyMean", "HardMean"]}, [point("Easy (all)", 4)])
     sys.argv = ["scaling_figure", "--points", str(path), "--out", str(tmp_path)]
     figure.main()
     out = capsys.readouterr().out
     assert (tmp_path / "agent_scaling_data.png").stat().st_size > 0
-    assert "agent_scaling_data.png (3 series)" in out  # 8000 steps (the preset's), 2000 and 4000
+    assert "agent_scaling_data.png (4 series)" in out  # 8000 steps (the preset's), 2000, 4000; 2 tasks
     assert "agent_scaling_steps.png (1 series)" in out  # mtcdt at 100 trajectories: 2000, 4000, 8000
