@@ -18,7 +18,7 @@ from torch import nn
 
 from mtsafe_agents.common.data import MultiTaskTransitions
 from mtsafe_agents.common.networks import Normalizer, TaskEncoder, mlp
-from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets
+from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets, rowwise
 from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.registry import register_agent
@@ -100,4 +100,4 @@ class BCSafeAgent(TorchAgent):
     @torch.inference_mode()
     def act(self, observations: np.ndarray) -> np.ndarray:
         obs = torch.as_tensor(observations, dtype=torch.float32, device=self.device)
-        return self.net(obs, self._task_ids).cpu().numpy()
+        return rowwise(self.net, obs, self._task_ids).cpu().numpy()

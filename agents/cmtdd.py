@@ -19,6 +19,7 @@ from torch import nn
 
 from mtsafe_agents.common.networks import mlp
 from mtsafe_agents.common.planner import PLANNER_EVAL_KEYS, DiffusionPlanner, PlannerConfig, planner_presets
+from mtsafe_agents.common.torch_agent import rowwise
 from mtsafe_bench.eval.registry import register_agent
 
 
@@ -82,4 +83,4 @@ class CMTDDAgent(DiffusionPlanner):
 
     def plan_actions(self, plan: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """The action between each pair of consecutive planned states, (rows, h - 1, act)."""
-        return self.acting_model()["inverse"](plan[:, :-1], plan[:, 1:])
+        return rowwise(self.acting_model()["inverse"], plan[:, :-1], plan[:, 1:])

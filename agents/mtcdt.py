@@ -29,7 +29,7 @@ from transformers import GPT2Config, GPT2Model
 from mtsafe_agents.common.baselines import task_indices
 from mtsafe_agents.common.networks import Normalizer, TanhGaussian, TanhGaussianHead, TaskEncoder
 from mtsafe_agents.common.sequences import discounted_to_go
-from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets
+from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets, rowwise
 from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.registry import register_agent
@@ -248,9 +248,9 @@ class MTCDTAgent(TorchAgent):
                      costs=(c["cost_scale"] * self.cost_to_go).astype(np.float32),
                      timesteps=np.full(rows, self._step, np.int64))
         batch = {k: torch.as_tensor(v, device=self.device) for k, v in self.window.items()}
-        dist = self.net(batch["states"], batch["actions"], batch["returns"], batch["costs"], batch["timesteps"],
-                        self._task_ids)
-        action = dist.mode[:, -1].clamp(-1.0, 1.0).cpu().numpy()
+        mode = rowwise(lambda *inputs: self.net(*inputs).mode, batch["states"], batch["actions"], batch["returns"],
+                       batch["costs"], batch["timesteps"], self._task_ids)
+        action = mode[:, -1].clamp(-1.0, 1.0).cpu().numpy()
         self.window["actions"][:, -1] = action
         self._step += 1
         return action

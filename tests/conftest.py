@@ -48,8 +48,9 @@ def fixed_batch_loss(agent, reference):
 
 
 def assert_dropping_slots_keeps_actions(agent, contexts, keep=(0, 2, 5), steps=3):
-    """After `keep_slots`, the kept slots get the actions they get when every slot goes on: an agent's
-    `SLOT_STATE` names all of its per-slot state (finished episodes are dropped in evaluation)."""
+    """After `keep_slots`, the kept slots get the actions they get when every slot goes on, to the bit:
+    an agent's `SLOT_STATE` names all of its per-slot state (finished episodes are dropped in
+    evaluation), and a row's result does not depend on the batch's size (`torch_agent.rowwise`)."""
     import numpy as np
 
     rng = np.random.default_rng(2)
@@ -70,5 +71,5 @@ def assert_dropping_slots_keeps_actions(agent, contexts, keep=(0, 2, 5), steps=3
     for t in range(steps, 2 * steps):
         actions = agent.act(observations[t][kept])
         assert actions.shape == (len(kept), 2)
-        assert np.allclose(actions, full[t][kept], atol=1e-5), (t, actions, full[t][kept])
+        assert np.array_equal(actions, full[t][kept]), (t, actions - full[t][kept])
         agent.observe(rewards[t][kept], costs[t][kept])

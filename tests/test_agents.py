@@ -130,6 +130,25 @@ def test_bc_safe_trains_saves_loads_and_acts_on_all_nine_tasks(agent_data, tmp_p
     assert np.array_equal(actions, loaded.act(observations))
 
 
+def test_rowwise_gives_each_row_the_same_bits_in_any_batch():
+    """Below 16 rows torch's CPU matrix products may round a row otherwise than in a larger batch;
+    `rowwise` pads every per-row argument (tensors and dicts of them) so that they do not."""
+    from mtsafe_agents.common.torch_agent import INVARIANT_ROWS, rowwise
+
+    torch.manual_seed(0)
+    layer = torch.nn.Linear(512, 128)
+    x = torch.randn(40, 512)
+
+    def net(inputs, extra, scale):
+        return layer(inputs) + layer(extra["more"]) * scale
+
+    with torch.inference_mode():
+        full = net(x, {"more": x.flip(0)}, 2.0)
+        for rows in (1, 2, 3, 8, INVARIANT_ROWS - 1, INVARIANT_ROWS, 40):
+            part = rowwise(net, x[:rows], {"more": x.flip(0)[:rows]}, 2.0)
+            assert part.shape == (rows, 128) and torch.equal(part, full[:rows]), rows
+
+
 RESUMABLE = [("bc-safe", "mtsafe_agents.bc_safe"), ("mtcpq", "mtsafe_agents.mtcpq"),
              ("mtcoptidice", "mtsafe_agents.mtcoptidice"), ("mtcdt", "mtsafe_agents.mtcdt"),
              ("cdcp", "mtsafe_agents.common.planner"), ("cmtdd", "mtsafe_agents.common.planner")]

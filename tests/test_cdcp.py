@@ -156,6 +156,23 @@ def test_dropping_finished_slots_keeps_the_other_slots_actions(trained):
     assert_dropping_slots_keeps_actions(agent, slots, keep=(1, 3, 4))
 
 
+def test_an_episode_is_the_same_alone_and_among_other_episodes(trained):
+    """Determinism across batch compositions: an episode evaluated by itself (a resumed evaluation
+    that skips its finished neighbours) gives the record it gets in a batch of other thresholds and
+    tasks, to the bit."""
+    from mtsafe_bench.eval.evaluation import evaluate_batch
+
+    agent, contexts, _ = trained
+    a, b = SMALL_TASKS[0], SMALL_TASKS[-1]
+    alone, mixed = [], []
+    evaluate_batch(agent, [(contexts[a], 25.0, 0)], seed=5, on_episode=alone.append, max_steps=25)
+    slots = [(contexts[b], 0.0, 1), (contexts[a], 30.0, 0), (contexts[a], 25.0, 0), (contexts[b], 25.0, 2),
+             (contexts[a], 0.0, 1), (contexts[b], 30.0, 0)]
+    evaluate_batch(agent, slots, seed=5, on_episode=mixed.append, max_steps=25)
+    same = [r for r in mixed if (r["task"], r["threshold"], r["episode"]) == (a, 25.0, 0)]
+    assert same == alone and len(mixed) == len(slots)
+
+
 def test_a_lower_cost_condition_gives_slower_actions_as_in_the_data(trained):
     """In the behaviour data high cost-to-go goes with speeding: asking for less cost must brake."""
     agent, contexts, data = trained

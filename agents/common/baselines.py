@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from mtsafe_agents.common.torch_agent import TorchAgent
+from mtsafe_agents.common.torch_agent import TorchAgent, rowwise
 from mtsafe_bench.datasets import TaskDataset
 from mtsafe_bench.eval.agent import AgentError, TaskContext
 
@@ -56,4 +56,4 @@ class TaskIDPolicyAgent(TorchAgent):
     @torch.inference_mode()
     def act(self, observations: np.ndarray) -> np.ndarray:
         obs = self.net.normalizer(torch.as_tensor(observations, dtype=torch.float32, device=self.device))
-        return self.net.actor(obs, self._task_ids).mode.cpu().numpy()
+        return rowwise(lambda o, t: self.net.actor(o, t).mode, obs, self._task_ids).cpu().numpy()

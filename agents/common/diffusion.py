@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from mtsafe_agents.common.torch_agent import rowwise
+
 
 class NoiseSchedule:
     """The forward noising and the reverse steps, from `diffusers`' DDIMScheduler on the cosine
@@ -89,7 +91,7 @@ def guided_eps(model: nn.Module, x: torch.Tensor, k: int, batch: dict[str, torch
     mask = torch.as_tensor(guidance.masks, device=x.device).repeat_interleave(rows, dim=0)
     repeated = {name: value.repeat(branches, *([1] * (value.dim() - 1))) for name, value in batch.items()}
     kk = torch.full((rows * branches,), k, device=x.device, dtype=torch.long)
-    eps = model(x.repeat(branches, *([1] * (x.dim() - 1))), kk, repeated, mask).reshape(branches, *x.shape)
+    eps = rowwise(model, x.repeat(branches, *([1] * (x.dim() - 1))), kk, repeated, mask).reshape(branches, *x.shape)
     weights = torch.as_tensor(guidance.weights, device=x.device, dtype=x.dtype).reshape(-1, *([1] * x.dim()))
     return (weights * eps).sum(0)
 

@@ -3,6 +3,7 @@ device, and saving/loading (config + shapes + one state dict, so a loaded agent 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,32 @@ def pick_device(name: str) -> torch.device:
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise AgentError(f"device {name!r} requested but no CUDA device is available")
     return torch.device(name)
+
+
+# torch's CPU matrix products choose their kernel by the number of rows: below 16 rows a row's result
+# can differ in its last bits with the batch's size and the thread count; from 16 rows on it did not,
+# for every layer shape of the agents, at 1 and 2 threads (docs/agents.md, "Batch-invariant acting").
+INVARIANT_ROWS = 16
+
+
+def _pad(value: Any, rows: int, pad: int) -> Any:
+    if isinstance(value, torch.Tensor) and value.dim() > 0 and value.shape[0] == rows:
+        return torch.cat([value, value[:1].expand(pad, *value.shape[1:])])
+    if isinstance(value, dict):
+        return {k: _pad(v, rows, pad) for k, v in value.items()}
+    return value
+
+
+def rowwise(fn: Callable[..., torch.Tensor], *args: Any) -> torch.Tensor:
+    """`fn(*args)` with every per-row argument (a tensor, or a dict of tensors, whose first dimension
+    is the first tensor's) padded to at least INVARIANT_ROWS rows with copies of its first row, and the
+    result cut back: each row's result is then the same bits whatever else shares its batch, so an
+    episode acts the same alone, among others or resumed after a kill."""
+    rows = next(a for a in args if isinstance(a, torch.Tensor)).shape[0]
+    pad = INVARIANT_ROWS - rows
+    if pad <= 0:
+        return fn(*args)
+    return fn(*(_pad(a, rows, pad) for a in args))[:rows]
 
 
 def seed_everything(seed: int) -> np.random.Generator:
