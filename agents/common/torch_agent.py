@@ -47,7 +47,7 @@ def rowwise(fn: Callable[..., torch.Tensor], *args: Any) -> torch.Tensor:
     episode acts the same alone, among others or resumed after a kill."""
     rows = next(a for a in args if isinstance(a, torch.Tensor)).shape[0]
     pad = INVARIANT_ROWS - rows
-    if pad <= 0:
+    if pad <= 0 or rows == 0:
         return fn(*args)
     return fn(*(_pad(a, rows, pad) for a in args))[:rows]
 
