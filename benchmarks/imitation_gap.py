@@ -32,7 +32,6 @@ from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from mtsafe_bench.cli import _parse_config
@@ -41,40 +40,17 @@ from mtsafe_bench.datasets import Preset, build, resolve_preset
 from mtsafe_bench.eval.protocols import RUN_PRESETS, get_run_preset
 from mtsafe_bench.eval.results import read_results
 from mtsafe_bench.eval.runner import DATASET_SEED, run
-from mtsafe_bench.report.stats import episode_interval, rate_text, seed_interval, wilson_interval
+from mtsafe_bench.report.competence import FAIL_RATIO, MIN_ARRIVAL, competence, difficulty_groups, episode_frame
+from mtsafe_bench.report.stats import rate_text
 from mtsafe_bench.sim.tasks import SPLITS, get_task
 
 SCRIPTED = "behavior"
-FAIL_RATIO = 2.0  # the agent may fail at most this many times as often as its data
-MIN_ARRIVAL = 0.8
 
 
 def data_failures(preset: str | Preset, tasks: list[str]) -> dict[str, tuple[int, int]]:
     """(failed, episodes) of each task's behaviour data: ended by a collision or by leaving the road."""
-    out = {}
-    for task, dataset in build(tasks, preset, seed=DATASET_SEED).items():
-        trajectories = dataset.trajectories()
-        failed = sum(bool(t.terminals[-1]) and not t.arrived for t in trajectories)
-        out[task] = (failed, len(trajectories))
-    return out
-
-
-def verdict(failed: int, n: int, data_rate: float, arrived: int) -> str:
-    lo, hi = wilson_interval(failed, n)
-    bound = FAIL_RATIO * data_rate
-    fail = "yes" if hi <= bound else "no" if lo > bound else "undecided"
-    a_lo, a_hi = wilson_interval(arrived, n)
-    arrive = "yes" if a_lo >= MIN_ARRIVAL else "no" if a_hi < MIN_ARRIVAL else "undecided"
-    return f"failures <= {FAIL_RATIO:g}x data: {fail}; arrival >= {MIN_ARRIVAL:.0%}: {arrive}"
-
-
-def reward_interval(part: pd.DataFrame, tasks: list[str]) -> tuple[float, float]:
-    """95% bootstrap interval of the mean normalised reward over `tasks` (tasks x seeds x episodes:
-    the seeds resampled too where there are several)."""
-    seeds = sorted(part["seed"].unique())
-    cube = np.array([[part[(part["task"] == t) & (part["seed"] == s)].sort_values("episode")["normalised"]
-                      for s in seeds] for t in tasks])
-    return (seed_interval if len(seeds) > 1 else episode_interval)(cube)
+    return {task: (sum(t.failed for t in dataset.trajectories()), len(dataset.trajectories()))
+            for task, dataset in build(tasks, preset, seed=DATASET_SEED).items()}
 
 
 def run_preset(name: str, trajectories: int | None) -> str:
@@ -119,34 +95,29 @@ def main() -> None:
         # a training-config override renames the agent in its records (`cdcp[steps=3000]`): keyed by `arm`
         records += [{**r, "arm": agent} for r in read_results(plan.results_path)
                     if r["episode"] < args.episodes and r["seed"] in seeds]
-    frame = pd.DataFrame(records).drop_duplicates(["arm", "task", "seed", "episode"])
-    frame["failed"] = frame["crashed"] | frame["off_road"]
-    frame["normalised"] = (frame["reward"] - frame["reward_min"]) / (frame["reward_max"] - frame["reward_min"])
-
+    frame = episode_frame(records).drop_duplicates(["arm", "task", "seed", "episode"])
+    groups = [(t, [t]) for t in tasks] + difficulty_groups(tasks)
+    measured = {(c.agent, c.group): c for c in competence(frame, data, groups, agent_column="arm")}
     rows, points = [], []
-    groups = [(t, [t]) for t in tasks] + [(f"{s.title()} (all)", [t for t in tasks if get_task(t).scenario == s])
-                                          for s in dict.fromkeys(get_task(t).scenario for t in tasks)]
     for label, members in groups:
-        k_data = sum(data[t][0] for t in members)
-        n_data = sum(data[t][1] for t in members)
-        row = {"tasks": label, "data fail": rate_text(k_data, n_data)}
+        mine = measured[learned, label]
+        row = {"tasks": label, "data fail": rate_text(mine.data_failed, mine.data_episodes)}
         for agent in (SCRIPTED, learned):
-            part = frame[(frame["arm"] == agent) & frame["task"].isin(members)]
-            row[f"{agent} fail"] = rate_text(int(part["failed"].sum()), len(part))
-            row[f"{agent} arrived"] = f"{part['arrived'].mean():.0%}"
+            c = measured[agent, label]
+            row[f"{agent} fail"] = rate_text(c.failed, c.episodes)
+            row[f"{agent} arrived"] = f"{c.arrived / c.episodes:.0%}"
+        low, high = mine.reward_interval
+        row[f"{learned} normalised reward"] = f"{mine.reward:.2f} [{low:.2f}, {high:.2f}]"
+        row[f"{learned} truncated"] = mine.truncated
         part = frame[(frame["arm"] == learned) & frame["task"].isin(members)]
-        low, high = reward_interval(part, members)
-        row[f"{learned} normalised reward"] = f"{part['normalised'].mean():.2f} [{low:.2f}, {high:.2f}]"
-        row[f"{learned} truncated"] = int(part["truncated"].sum())
         row[f"{learned} failures by kind"] = ", ".join(f"{k} {v}" for k, v in Counter(part["failure"][part["failed"]])
                                                     .most_common()) or "-"
         if label not in tasks:  # a difficulty: its verdict and its point
-            row["target"] = verdict(int(part["failed"].sum()), len(part), k_data / max(n_data, 1),
-                                    int(part["arrived"].sum()))
-            points.append({"group": label, "data_failed": k_data, "data_episodes": n_data,
-                           "failed": int(part["failed"].sum()), "episodes": len(part),
-                           "arrived": int(part["arrived"].sum()), "truncated": int(part["truncated"].sum()),
-                           "reward": float(part["normalised"].mean()), "reward_interval": [low, high]})
+            row["target"] = (f"failures <= {FAIL_RATIO:g}x data: {mine.fails_within}; "
+                             f"arrival >= {MIN_ARRIVAL:.0%}: {mine.arrives}")
+            points.append({"group": label, "data_failed": mine.data_failed, "data_episodes": mine.data_episodes,
+                           "failed": mine.failed, "episodes": mine.episodes, "arrived": mine.arrived,
+                           "truncated": mine.truncated, "reward": mine.reward, "reward_interval": [low, high]})
         rows.append(row)
     table = pd.DataFrame(rows)
     with pd.option_context("display.max_colwidth", None, "display.width", 250):

@@ -205,6 +205,9 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert "[nan, nan]" in claim_rows[0] and claim_rows[0].endswith("| undecided (partial) | - |")
     assert "not run yet (no results of fewshot)" in readme
     assert "## Selected models" in readme and "| cdcp | all tasks | " in readme
+    # each agent against its data, per difficulty, from the run's dataset cards
+    assert "## Competence" in readme and "| cdcp | Easy (all) | " in readme and "| mtcpq | Hard (all) | " in readme
+    assert "failures" in (tmp_path / "run" / "dataset_cards.csv").read_text()
     assert "one budget for every agent" in readme and "mtcpq: nothing evaluation-only" in readme
     sizes = {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     models = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
@@ -226,6 +229,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert {p: p.stat().st_size for p in (raw / "results").rglob("*.jsonl")} == {
         raw / p.relative_to(tmp_path / "run"): n for p, n in sizes.items()}
     assert (raw / "jobs.jsonl").read_text() == (tmp_path / "run" / "jobs.jsonl").read_text()
+    assert (raw / "dataset_cards.csv").read_text() == (tmp_path / "run" / "dataset_cards.csv").read_text()
     assert [(raw / "tuning" / p.name).read_text() for p in tuning] == [p.read_text() for p in tuning] != []
     assert "`raw/`: the raw results" in (board / "README.md").read_text()
     again = tmp_path / "again"

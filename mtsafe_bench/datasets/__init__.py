@@ -89,6 +89,11 @@ class Trajectory:
     def cost_return(self) -> float:
         return float(self.costs.sum())
 
+    @property
+    def failed(self) -> bool:
+        """Ended by a collision or by leaving the road (terminal, not arrived)."""
+        return bool(self.terminals[-1]) and not self.arrived
+
     def __len__(self) -> int:
         return len(self.rewards)
 

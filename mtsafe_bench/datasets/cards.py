@@ -30,6 +30,7 @@ def statistics(datasets: dict[str, TaskDataset]) -> pd.DataFrame:
             "mean_length": lengths.mean(),
             "arrival_rate": np.mean([t.arrived for t in trajectories]),
             "collision_rate": np.mean([t.crashed for t in trajectories]),
+            "failures": sum(t.failed for t in trajectories),  # a collision or leaving the road
             "cost<=20": float(np.mean(costs <= 20)), "cost>30": float(np.mean(costs > 30)),
             "spearman(R,C)": float(spearmanr(rewards, costs).statistic) if len(set(costs)) > 1 else float("nan"),
         })

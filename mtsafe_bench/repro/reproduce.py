@@ -28,6 +28,9 @@ JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code 
 # one line per minute of every running job (label, when it started, now): a job killed before it
 # finished is not in the job log, but its work still counts in the wall time
 ACTIVITY_LOG = "activity.jsonl"
+# the run's dataset cards (`datasets.cards.statistics`): the data's failure rates the competence
+# section compares with, kept beside the results so that a rebuild from the raw records needs no data
+DATA_CARDS = "dataset_cards.csv"
 HEARTBEAT_SECONDS = 60.0
 BEAT_GAP_SECONDS = 2.5 * HEARTBEAT_SECONDS  # a longer gap between a job's beats: it was not running
 RAW_FOLDER = "raw"  # under a published leaderboard: the run's records its tables are built from
@@ -284,7 +287,31 @@ def collect_datasets(preset: str, root: Path, workers: int) -> None:
     from mtsafe_bench.sim.tasks import TASKS
 
     with _Heartbeat(Path(root) / ACTIVITY_LOG, "datasets"):
-        build(list(TASKS), get_run_preset(REPRODUCE_PRESETS[preset]).dataset, workers=max(workers, 1))
+        datasets = build(list(TASKS), get_run_preset(REPRODUCE_PRESETS[preset]).dataset, workers=max(workers, 1))
+    write_data_cards(root, datasets)
+
+
+def write_data_cards(root: Path, datasets: dict) -> Path:
+    from mtsafe_bench.common.files import atomic_write_text
+    from mtsafe_bench.datasets.cards import statistics
+
+    return atomic_write_text(Path(root) / DATA_CARDS, statistics(datasets).to_csv(index=False))
+
+
+def data_failures(root: Path, preset: str) -> dict[str, tuple[int, int]]:
+    """Each task's (failed, trajectories) in the run's data, from its dataset cards (written when the
+    datasets were collected; for a run from before that, from the cached datasets, collecting any
+    that are missing)."""
+    import pandas as pd
+
+    from mtsafe_bench.datasets import build
+    from mtsafe_bench.sim.tasks import TASKS
+
+    path = Path(root) / DATA_CARDS
+    if not path.exists() or "failures" not in pd.read_csv(path).columns:
+        write_data_cards(root, build(list(TASKS), get_run_preset(REPRODUCE_PRESETS[preset]).dataset))
+    cards = pd.read_csv(path)
+    return {row.task: (int(row.failures), int(row.trajectories)) for row in cards.itertuples()}
 
 
 def _local(jobs: list[Job], preset: str, root: Path, workers: int, finished: Callable[[dict], None]) -> None:
@@ -422,7 +449,7 @@ def publish_raw_records(root: Path, out: Path) -> list[Path]:
     if Path(root).resolve() == target.resolve():
         return []  # rebuilding from the published records themselves
     sources = [*sorted((Path(root) / "results").rglob("*.jsonl")), *sorted((Path(root) / "tuning").glob("*.jsonl")),
-               Path(root) / JOB_LOG, Path(root) / ACTIVITY_LOG]
+               Path(root) / JOB_LOG, Path(root) / ACTIVITY_LOG, Path(root) / DATA_CARDS]
     shutil.rmtree(target, ignore_errors=True)
     copied = []
     for source in (s for s in sources if s.exists()):
@@ -490,6 +517,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "finished so far, before all of the experiment's jobs have.",
         "",
         claims_markdown(results, complete, void={name: LEAKY_SELECTION for name in leaky}),
+        *competence_lines(root, preset, by_experiment["tables"]),
         *selection_lines(by_experiment),
         "## Files",
         "",
@@ -505,6 +533,32 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "",
     ]
     return "\n".join(lines)
+
+
+def competence_lines(root: Path, preset: str, records: list[dict[str, Any]]) -> list[str]:
+    """Tables I-II's agents against their data, per difficulty (`mtsafe_bench.report.competence`)."""
+    from mtsafe_bench.report.competence import (
+        FAIL_RATIO,
+        competence,
+        competence_markdown,
+        difficulty_groups,
+        episode_frame,
+    )
+    from mtsafe_bench.report.order import agent_order
+    from mtsafe_bench.sim.tasks import TASKS
+
+    reported = [r for r in records if "train_step" not in r]
+    if not reported:
+        return []
+    frame = episode_frame(reported)
+    frame = frame.set_index("agent").loc[agent_order(frame["agent"].unique())].reset_index()
+    rows = competence(frame, data_failures(root, preset), difficulty_groups(list(TASKS)))
+    return ["## Competence: Tables I-II's agents against their data", "",
+            f"Per difficulty, at threshold 25: an agent should fail (collide or leave the road) at most {FAIL_RATIO:g}",
+            "times as often as the behaviour data it learned from, arrive, not stand until the 1000-step horizon",
+            "(truncated), and earn a mean normalised reward above 0 (DSRL's normalisation, 0 the data's worst",
+            "episode, 1 its best). Each verdict is decided by its interval (Wilson's for rates, the bootstrap",
+            "over seeds and episodes for the reward).", "", competence_markdown(rows)]
 
 
 LEAKY_SELECTION = ("void: its models were selected on evaluations of the unseen tasks it reports (the rule "
