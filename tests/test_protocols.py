@@ -270,6 +270,19 @@ def test_tables_mark_the_best_safe_reward(tmp_path):
     assert (tmp_path / "figures" / "standard_per_task.png") in written
 
 
+def test_a_run_stopped_part_way_still_gets_its_tables(tmp_path):
+    """Episodes finish out of order (short ones first), so a job stopped part-way can leave a
+    threshold with no (seed, episode) finished on every task: it has no Mean row yet, and the tables
+    are built from what is complete, its per-task rows included."""
+    done = {25.0: {"EasySparse": (0, 1), "HardDense": (0, 1)}, 0.0: {"EasySparse": (0,), "HardDense": (1,)}}
+    records = [{**_record(task, 0, e, 50 + e, 10, threshold=t), "protocol": "thresholds"}
+               for t, tasks in done.items() for task, episodes in tasks.items() for e in episodes]
+    build_leaderboard(records, tmp_path)
+    table = pd.read_csv(tmp_path / "table_thresholds.csv")
+    assert list(table.loc[table["task"] == "Mean", "threshold"]) == [25.0]
+    assert len(table[(table["threshold"] == 0.0) & (table["task"] != "Mean")]) == 2
+
+
 def test_results_lines_are_complete_json(agent_data, tmp_path):
     plan = run("random", "standard", "tiny", root=tmp_path, workers=1, tasks=["EasySparse"])
     for line in plan.results_path.read_text().splitlines():

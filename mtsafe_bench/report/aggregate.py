@@ -150,8 +150,11 @@ def mean_row(frame: pd.DataFrame, tasks: Iterable[str] | None = None, label: str
     """The paper's Mean row over `tasks` (default: all tasks present), one row per group."""
     if tasks is not None:
         frame = frame[frame["task"].isin(list(tasks))]
-    rows = [{**dict(zip(GROUP, key, strict=True)), "task": label, **row_statistics(group)}
-            for key, group in frame.groupby(GROUP, sort=False)]
+    rows = []
+    for key, group in frame.groupby(GROUP, sort=False):
+        statistics = row_statistics(group)
+        if statistics["tasks"]:  # no (seed, episode) on every task yet (a run stopped part-way): no row
+            rows.append({**dict(zip(GROUP, key, strict=True)), "task": label, **statistics})
     return pd.DataFrame(rows)
 
 

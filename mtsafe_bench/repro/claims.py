@@ -57,6 +57,9 @@ class Estimate:
 
     @classmethod
     def of(cls, values: np.ndarray) -> Estimate:
+        if values.size == 0:  # nothing complete yet (a run stopped part-way): no estimate, no warning
+            nan = float("nan")
+            return cls(nan, nan, nan, nan, nan, 0, values.shape[1] if values.ndim > 1 else 0)
         return cls(float(values.mean()), *episode_interval(values), *seed_interval(values),
                    values.shape[1] * values.shape[2], values.shape[1])
 
