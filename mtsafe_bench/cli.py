@@ -234,16 +234,17 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             _data_folder()
     if args.dry_run:
         from mtsafe_bench.eval.results import read_results
-        from mtsafe_bench.repro.reproduce import JOB_LOG, finished_jobs
+        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs
 
         done = finished_jobs(jobs, args.preset, read_results(root / JOB_LOG))
+        lengths = episode_lengths(root)
         total = {"train_s": 0.0, "eval_s": 0.0}
         for job in jobs:
             used = ", ".join(f"{e} ({p})" for e, p in job.evaluations)
             if job.label in done:
                 print(f"{job.label:42s} finished{'':37s}for {used}")
                 continue
-            cost = estimate_seconds(job, args.preset, root)
+            cost = estimate_seconds(job, args.preset, root, lengths)
             total = {k: total[k] + cost[k] for k in total}
             print(f"{job.label:42s} train ~{cost['train_s'] / 60:6.1f} min  evaluate ~{cost['eval_s'] / 60:6.1f} min"
                   f"  for {used}")

@@ -140,6 +140,21 @@ def test_a_job_logged_under_a_superseded_configuration_is_not_finished():
     assert finished_jobs(jobs, "smoke", log) == {jobs[0].label}
 
 
+def test_the_estimate_takes_the_episode_lengths_a_run_has_measured(tmp_path):
+    """A model that stands until the horizon evaluates 1000-step episodes: once a run has some, the
+    dry run assumes them for the agent's other jobs (its label's, else its class's: CDCP's ablations)."""
+    from mtsafe_bench.eval.results import append_result
+    from mtsafe_bench.repro.reproduce import EPISODE_STEPS, episode_lengths, estimate_seconds
+
+    for length in (900, 1100):
+        append_result(tmp_path / "results" / "standard" / "cdcp-x.jsonl", {"agent": "cdcp", "length": length})
+    lengths = episode_lengths(tmp_path)
+    assert lengths == {"cdcp": 1000.0, "CDCPAgent": 1000.0}
+    job = next(j for j in plan_jobs("cpu") if j.label == "cdcp-nocost s0")
+    default, measured = estimate_seconds(job, "cpu")["eval_s"], estimate_seconds(job, "cpu", None, lengths)["eval_s"]
+    assert measured == pytest.approx(default * 1000 / EPISODE_STEPS)
+
+
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out

@@ -149,10 +149,28 @@ def job_plan(agent: str, config: dict[str, Any], protocol: str, preset: str, roo
     return plan_run(agent, protocol, REPRODUCE_PRESETS[preset], config, root=root, select=True, tune=True)
 
 
-def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[str, float]:
+def episode_lengths(root: Path) -> dict[str, float]:
+    """The mean length of the finished evaluation episodes under `root`, per agent label and per
+    agent class (a model that stands until the horizon runs 1000 steps an episode, one that crashes
+    a few; CDCP's ablations are CDCP's class): what the dry run assumes of the rest of a run."""
+    from mtsafe_bench.eval.registry import get_agent
+    from mtsafe_bench.eval.results import read_results
+
+    lengths: dict[str, list[int]] = {}
+    for record in read_results(Path(root) / "results"):
+        if "length" in record:
+            family = get_agent(record["agent"].split("[")[0]).cls.__name__
+            for key in (record["agent"], family):
+                lengths.setdefault(key, []).append(record["length"])
+    return {key: sum(values) / len(values) for key, values in lengths.items()}
+
+
+def estimate_seconds(job: Job, preset: str, root: Path | None = None,
+                     lengths: dict[str, float] | None = None) -> dict[str, float]:
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
-    model is already trained under `root`), evaluation episodes x steps per episode x seconds per
-    environment step (docs/performance.md)."""
+    model is already trained under `root`), evaluation episodes x steps per episode (the mean of the
+    label's, else its class's, finished episodes in `lengths`, else EPISODE_STEPS) x seconds per environment step
+    (docs/performance.md)."""
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, None if root is None else Path(root))
     config = plan.config
@@ -170,7 +188,9 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None) -> dict[st
     episodes += points * 9 * run_preset.curve_episodes
     seen = [t for t in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(t)]
     episodes += len(plan.tuning_grid) * len(seen) * run_preset.tuning_episodes  # the tuning step
-    steps_per_episode = run_preset.max_steps or EPISODE_STEPS
+    lengths = lengths or {}
+    measured = lengths.get(plan.label, lengths.get(plan.entry.cls.__name__, EPISODE_STEPS))
+    steps_per_episode = run_preset.max_steps or measured
     evaluation = episodes * steps_per_episode * EVAL_STEP_SECONDS
     return {"train_s": training, "eval_s": evaluation}
 
