@@ -112,21 +112,24 @@ def test_the_front_page_names_each_seeds_selected_step():
     assert selection_lines({"tables": [record(0, train_step=1000)]}) == []  # nothing reported yet
 
 
-def test_experiments_with_fewer_episodes_read_only_theirs():
-    """At `cpu`, the experiments take their own episodes (EVALUATION_EPISODES: Tables I-III 10 per task
-    and threshold, the figures 15); CDCP's standard results serve Tables I-II and the figures, so its
-    job runs the most and each experiment reads only its own episodes."""
+def test_experiments_with_fewer_episodes_read_only_theirs(monkeypatch):
+    """With EVALUATION_EPISODES of, say, Tables I-II 3, Table III 2 per threshold and the figures 6,
+    CDCP's standard results serve Tables I-II and the figures, so its job runs the most and each
+    experiment reads only its own episodes."""
+    import mtsafe_bench.repro.reproduce as reproduce
     from mtsafe_bench.eval.runner import plan_run
 
+    monkeypatch.setitem(reproduce.EVALUATION_EPISODES, "cpu", {"tables": 3, "thresholds": 2, "ablations": 6,
+                                                               "p_beta": 6})
     cdcp = next(j for j in plan_jobs("cpu") if j.label == "cdcp s0")
-    assert protocol_episodes(cdcp, "cpu") == {"standard": 15, "thresholds": 10}
+    assert protocol_episodes(cdcp, "cpu") == {"standard": 6, "thresholds": 2}
     nocost = next(j for j in plan_jobs("cpu") if j.label == "cdcp-nocost s0")
-    assert protocol_episodes(nocost, "cpu") == {"standard": 15}
+    assert protocol_episodes(nocost, "cpu") == {"standard": 6}
     current = plan_run("cdcp", "standard", "cpu", select=True, tune=True).config_hash
     records = [{"agent": "cdcp", "config_hash": current, "protocol": "standard", "seed": 0, "episode": e}
-               for e in range(15)]
-    assert [r["episode"] for r in experiment_records(records, "tables", "cpu")] == list(range(10))
-    assert len(experiment_records(records, "ablations", "cpu")) == 15
+               for e in range(6)]
+    assert [r["episode"] for r in experiment_records(records, "tables", "cpu")] == [0, 1, 2]
+    assert len(experiment_records(records, "ablations", "cpu")) == 6
 
 
 def test_a_job_logged_under_a_superseded_configuration_is_not_finished():

@@ -39,17 +39,16 @@ RAW_FOLDER = "raw"  # under a published leaderboard: the run's records its table
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
 # Fewer training seeds for some experiments at a preset: at `cpu` the two figures (ablations, p_beta)
-# take 2 seeds, each with more episodes; Tables I-IV keep the protocols' 3. With the episodes below
-# that is the paper's evaluation design (3 seeds x 10 episodes per task, 30 per task in the figures)
-# within 8 hours of 2 cores by the dry run's estimate (~7.2 h, docs/performance.md).
+# take 2 seeds; Tables I-IV keep the protocols' 3 (the paper's design), to stay near 8 hours of 2
+# cores (the dry run's estimate, docs/performance.md).
 SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2}}
 # Evaluation episodes per task (and threshold) and seed of some experiments at a preset, in place of
-# the run preset's. At `cpu` the paper's 10 everywhere, 15 for the figures' 2 seeds (their claims need
-# 7 to 375 episodes per task by the dry run's power on the generator-5 records). Evaluation is cheap
-# next to training: one threshold's 90 episodes (10 per task) take a `cpu` CDCP job ~3 minutes of a
-# core, its training 15.
+# the run preset's: at `cpu` the paper's 10 everywhere. A planner's evaluation costs as much as its
+# training (~7 ms per environment step, and its tuned models often stand until the 1000-step horizon),
+# so the figures' claims, which the dry run's power says need 7 to 375 episodes per task, get 20
+# (2 seeds x 10), not more.
 EVALUATION_EPISODES: dict[str, dict[str, int]] = {"cpu": {"tables": 10, "thresholds": 10, "fewshot": 10,
-                                                          "ablations": 15, "p_beta": 15}}
+                                                          "ablations": 10, "p_beta": 10}}
 
 
 @dataclass(frozen=True)
@@ -191,7 +190,8 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None,
     lengths = lengths or {}
     measured = lengths.get(plan.label, lengths.get(plan.entry.cls.__name__, EPISODE_STEPS))
     steps_per_episode = run_preset.max_steps or measured
-    evaluation = episodes * steps_per_episode * EVAL_STEP_SECONDS
+    step_cost = EVAL_STEP_SECONDS.get(plan.entry.cls.__name__, DEFAULT_EVAL_STEP_SECONDS)
+    evaluation = episodes * steps_per_episode * step_cost
     return {"train_s": training, "eval_s": evaluation}
 
 
@@ -207,13 +207,16 @@ STEP_SECONDS: dict[str, dict[str, float]] = {
     "MTCDTAgent": {"cpu": 0.14, "tiny": 0.01, "paper": 1.0},
 }
 DEFAULT_STEP_SECONDS = 0.05
-# One core per environment step of an evaluation batch, the planner's `act` included:
-# `OMP_NUM_THREADS=1 python benchmarks/cdcp_speed.py --preset cpu` (HardMean, 10 episodes batched,
-# 2026-12-17, alone) measures CDCP's agent at 2.3 ms and the environments at 1.2 ms per environment
-# step; 4.5 ms allows for the other job on the second core. The task-ID baselines act faster and
-# broken models' episodes are shorter, so the estimate errs high for them.
+# Seconds of one core per environment step of an evaluation, the agent's `act` included, measured in
+# the `cpu` reproduction of 2026-12-17 (one thread per job beside another job; the finished jobs'
+# evaluation time over their episodes' steps): CDCP 6.9 ms (its denoiser runs 3 guidance branches x 5
+# DDIM steps per action, ~5.7 ms, on batches of up to 270 episodes x 3 rows), MTCOptiDICE 1.2 ms (an
+# MLP: the environments' own cost). CMTDiff and CMTDD run the same denoiser; MTCDT's transformer is
+# between the two.
 EPISODE_STEPS = 400
-EVAL_STEP_SECONDS = 0.0045
+EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.007, "CMTDiffAgent": 0.007, "CMTDDAgent": 0.007,
+                                       "MTCDTAgent": 0.003}
+DEFAULT_EVAL_STEP_SECONDS = 0.0013
 
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
@@ -645,7 +648,8 @@ def power_lines(root: Path, preset: str) -> list[str]:
             continue
         now = min(t.estimate.episodes for t in decision.tests)
         needed = decision.episodes_needed()
-        hours = 0.0 if needed is None else (needed - now) * len(TASKS) * EPISODE_STEPS * EVAL_STEP_SECONDS / 3600
+        step_cost = EVAL_STEP_SECONDS["CDCPAgent"]  # every claim has a CDCP arm
+        hours = 0.0 if needed is None else (needed - now) * len(TASKS) * EPISODE_STEPS * step_cost / 3600
         extra = "" if needed is None else f"; ~{needed} would decide it (~{hours:.1f} h of one core per arm)"
         lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} {decision.verdict:9s} on {now} episodes per "
                      f"task{extra}")
