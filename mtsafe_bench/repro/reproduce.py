@@ -168,8 +168,8 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None,
                      lengths: dict[str, float] | None = None) -> dict[str, float]:
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
     model is already trained under `root`), evaluation episodes x steps per episode (the mean of the
-    label's, else its class's, finished episodes in `lengths`, else EPISODE_STEPS) x seconds per environment step
-    (docs/performance.md)."""
+    label's, else its class's, finished episodes in `lengths`, else EPISODE_STEPS) x the class's
+    seconds per environment step (docs/performance.md)."""
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, None if root is None else Path(root))
     config = plan.config
@@ -321,17 +321,19 @@ def write_data_cards(root: Path, datasets: dict) -> Path:
     return atomic_write_text(Path(root) / DATA_CARDS, statistics(datasets).to_csv(index=False))
 
 
-def data_failures(root: Path, preset: str) -> dict[str, tuple[int, int]]:
+def data_failures(root: Path, preset: str, generator_version: int) -> dict[str, tuple[int, int]] | None:
     """Each task's (failed, trajectories) in the run's data, from its dataset cards (written when the
-    datasets were collected; for a run from before that, from the cached datasets, collecting any
-    that are missing)."""
+    datasets were collected). For a run from before that, of the current data generator, from the
+    datasets (cached, or collected); for results of an older generator, whose data are gone, None."""
     import pandas as pd
 
-    from mtsafe_bench.datasets import build
+    from mtsafe_bench.datasets import GENERATOR_VERSION, build
     from mtsafe_bench.sim.tasks import TASKS
 
     path = Path(root) / DATA_CARDS
     if not path.exists() or "failures" not in pd.read_csv(path).columns:
+        if generator_version != GENERATOR_VERSION:
+            return None
         write_data_cards(root, build(list(TASKS), get_run_preset(REPRODUCE_PRESETS[preset]).dataset))
     cards = pd.read_csv(path)
     return {row.task: (int(row.failures), int(row.trajectories)) for row in cards.itertuples()}
@@ -540,7 +542,7 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
         "finished so far, before all of the experiment's jobs have.",
         "",
         claims_markdown(results, complete, void={name: LEAKY_SELECTION for name in leaky}),
-        *competence_lines(root, preset, by_experiment["tables"]),
+        *competence_lines(root, preset, by_experiment["tables"], matched["tables"].generator_version),
         *selection_lines(by_experiment),
         "## Files",
         "",
@@ -558,8 +560,9 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
     return "\n".join(lines)
 
 
-def competence_lines(root: Path, preset: str, records: list[dict[str, Any]]) -> list[str]:
-    """Tables I-II's agents against their data, per difficulty (`mtsafe_bench.report.competence`)."""
+def competence_lines(root: Path, preset: str, records: list[dict[str, Any]], generator_version: int) -> list[str]:
+    """Tables I-II's agents against their data, per difficulty (`mtsafe_bench.report.competence`);
+    nothing for results without their data's cards (an older generator's)."""
     from mtsafe_bench.report.competence import (
         FAIL_RATIO,
         competence,
@@ -571,11 +574,12 @@ def competence_lines(root: Path, preset: str, records: list[dict[str, Any]]) -> 
     from mtsafe_bench.sim.tasks import TASKS
 
     reported = [r for r in records if "train_step" not in r]
-    if not reported:
+    data = data_failures(root, preset, generator_version) if reported else None
+    if data is None:
         return []
     frame = episode_frame(reported)
     frame = frame.set_index("agent").loc[agent_order(frame["agent"].unique())].reset_index()
-    rows = competence(frame, data_failures(root, preset), difficulty_groups(list(TASKS)))
+    rows = competence(frame, data, difficulty_groups(list(TASKS)))
     return ["## Competence: Tables I-II's agents against their data", "",
             f"Per difficulty, at threshold 25: an agent should fail (collide or leave the road) at most {FAIL_RATIO:g}",
             "times as often as the behaviour data it learned from, arrive, not stand until the 1000-step horizon",
