@@ -340,3 +340,14 @@ def test_the_class_identity_migration_rewrites_only_the_hashes(tmp_path):
     assert match_experiment(read_results(tmp_path / "results"), "tables", "cpu").generator_version == 5
     assert plan.config_hash in (tmp_path / "jobs.jsonl").read_text()
     assert rename_class_identity(tmp_path) == 0
+
+
+def test_results_of_an_older_generator_get_no_competence_section(tmp_path):
+    """Their data are gone: without the run's dataset cards nothing is collected or compared."""
+    from mtsafe_bench.datasets import GENERATOR_VERSION
+    from mtsafe_bench.repro.reproduce import competence_lines
+
+    record = {"agent": "cdcp", "task": "EasyMean", "seed": 0, "episode": 0, "crashed": False, "off_road": False,
+              "arrived": True, "truncated": False, "reward": 1.0, "reward_min": 0.0, "reward_max": 2.0}
+    assert competence_lines(tmp_path, "cpu", [record], GENERATOR_VERSION - 4) == []
+    assert not any(tmp_path.iterdir())
