@@ -210,12 +210,11 @@ DEFAULT_STEP_SECONDS = 0.05
 # Seconds of one core per environment step of an evaluation, the agent's `act` included, measured in
 # the `cpu` reproduction of 2026-12-17 (one thread per job beside another job; the finished jobs'
 # evaluation time over their episodes' steps): CDCP 6.9 ms (its denoiser runs 3 guidance branches x 5
-# DDIM steps per action, ~5.7 ms, on batches of up to 270 episodes x 3 rows), MTCOptiDICE 1.2 ms (an
-# MLP: the environments' own cost). CMTDiff and CMTDD run the same denoiser; MTCDT's transformer is
-# between the two.
+# DDIM steps per action, ~5.7 ms, on batches of up to 270 episodes x 3 rows), MTCDT 2.4 ms,
+# MTCOptiDICE 1.2 ms (an MLP: the environments' own cost). CMTDiff and CMTDD run CDCP's denoiser.
 EPISODE_STEPS = 400
 EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.007, "CMTDiffAgent": 0.007, "CMTDDAgent": 0.007,
-                                       "MTCDTAgent": 0.003}
+                                       "MTCDTAgent": 0.0025}
 DEFAULT_EVAL_STEP_SECONDS = 0.0013
 
 
