@@ -40,7 +40,8 @@ from mtsafe_bench.datasets import Preset, build, resolve_preset
 from mtsafe_bench.eval.protocols import RUN_PRESETS, get_run_preset
 from mtsafe_bench.eval.results import read_results
 from mtsafe_bench.eval.runner import DATASET_SEED, run
-from mtsafe_bench.report.competence import FAIL_RATIO, MIN_ARRIVAL, competence, difficulty_groups, episode_frame
+from mtsafe_bench.report.aggregate import results_frame
+from mtsafe_bench.report.competence import FAIL_RATIO, MIN_ARRIVAL, competence, difficulty_groups
 from mtsafe_bench.report.stats import rate_text
 from mtsafe_bench.sim.tasks import SPLITS, get_task
 
@@ -49,8 +50,11 @@ SCRIPTED = "behavior"
 
 def data_failures(preset: str | Preset, tasks: list[str]) -> dict[str, tuple[int, int]]:
     """(failed, episodes) of each task's behaviour data: ended by a collision or by leaving the road."""
-    return {task: (sum(t.failed for t in dataset.trajectories()), len(dataset.trajectories()))
-            for task, dataset in build(tasks, preset, seed=DATASET_SEED).items()}
+    out = {}
+    for task, dataset in build(tasks, preset, seed=DATASET_SEED).items():
+        trajectories = dataset.trajectories()
+        out[task] = (sum(t.failed for t in trajectories), len(trajectories))
+    return out
 
 
 def run_preset(name: str, trajectories: int | None) -> str:
@@ -95,7 +99,7 @@ def main() -> None:
         # a training-config override renames the agent in its records (`cdcp[steps=3000]`): keyed by `arm`
         records += [{**r, "arm": agent} for r in read_results(plan.results_path)
                     if r["episode"] < args.episodes and r["seed"] in seeds]
-    frame = episode_frame(records).drop_duplicates(["arm", "task", "seed", "episode"])
+    frame = results_frame(records)
     groups = [(t, [t]) for t in tasks] + difficulty_groups(tasks)
     measured = {(c.agent, c.group): c for c in competence(frame, data, groups, agent_column="arm")}
     rows, points = [], []

@@ -2,13 +2,8 @@
 
 import pandas as pd
 
-from mtsafe_bench.report.competence import (
-    competence,
-    competence_markdown,
-    complete_seeds,
-    difficulty_groups,
-    episode_frame,
-)
+from mtsafe_bench.report.aggregate import results_frame
+from mtsafe_bench.report.competence import competence, competence_markdown, difficulty_groups
 
 EASY = ["EasySparse", "EasyMean", "EasyDense"]
 
@@ -21,7 +16,8 @@ def records(agent, failures, seeds=2, episodes=10, reward=60.0, truncated=0):
         for seed in range(seeds):
             for e in range(episodes):
                 failed, stood = e < failures, failures <= e < failures + truncated
-                out.append({"agent": agent, "task": task, "seed": seed, "episode": e, "crashed": failed,
+                out.append({"protocol": "standard", "agent": agent, "threshold": 25.0, "task": task,
+                            "seed": seed, "episode": e, "cost": 0.0, "crashed": failed,
                             "off_road": False, "arrived": not (failed or stood), "truncated": stood,
                             "reward": reward + e, "reward_min": 0.0, "reward_max": 100.0})
     return out
@@ -29,7 +25,7 @@ def records(agent, failures, seeds=2, episodes=10, reward=60.0, truncated=0):
 
 def test_each_target_is_yes_no_or_undecided_by_its_interval():
     data = {t: (10, 100) for t in EASY}  # the data fail 10%: the bound is 20%
-    frame = episode_frame(records("safe", 0) + records("crashy", 6) + records("borderline", 2)
+    frame = results_frame(records("safe", 0) + records("crashy", 6) + records("borderline", 2)
                           + records("stands", 0, reward=-20.0, truncated=4))
     rows = {r.agent: r for r in competence(frame, data, difficulty_groups(EASY))}
     assert (rows["safe"].failed, rows["safe"].episodes, rows["safe"].data_rate) == (0, 60, 0.1)
@@ -43,7 +39,11 @@ def test_each_target_is_yes_no_or_undecided_by_its_interval():
 
 
 def test_a_seed_stopped_part_way_is_left_out():
+    """The rows are computed on the table's complete grid of episodes (`aggregate.episode_grid`)."""
     part = pd.DataFrame(records("a", 0, seeds=2))
     part = part[~((part["seed"] == 1) & (part["task"] == "EasyDense"))]  # seed 1 not evaluated on EasyDense yet
-    assert sorted(complete_seeds(part, EASY)["seed"].unique()) == [0]
-    assert sorted(complete_seeds(part, EASY[:2])["seed"].unique()) == [0, 1]
+    frame, data = results_frame(part.to_dict("records")), {t: (1, 10) for t in EASY}
+    (easy,) = competence(frame, data, difficulty_groups(EASY))
+    assert easy.episodes == 30  # seed 0 only: 3 tasks x 10
+    (two,) = competence(frame, data, [("two", EASY[:2])])
+    assert two.episodes == 40  # both seeds on the tasks both have

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
-from mtsafe_bench.report.stats import episode_interval, rate_text, seed_interval, wilson_interval
+from mtsafe_bench.report.aggregate import cube, episode_grid
+from mtsafe_bench.report.stats import episode_interval, rate_text, seed_interval, verdict, wilson_interval
 from mtsafe_bench.sim.tasks import get_task
 
 FAIL_RATIO = 2.0  # an agent may fail at most this many times as often as its data
@@ -27,29 +27,11 @@ def difficulty_groups(tasks: list[str]) -> list[tuple[str, list[str]]]:
     return [(f"{s.title()} (all)", [t for t in tasks if get_task(t).scenario == s]) for s in scenarios]
 
 
-def episode_frame(records: list[dict]) -> pd.DataFrame:
-    """Result records with `failed` and the DSRL-normalised reward `normalised` added."""
-    frame = pd.DataFrame(records)
-    frame["failed"] = frame["crashed"] | frame["off_road"]
-    frame["normalised"] = (frame["reward"] - frame["reward_min"]) / (frame["reward_max"] - frame["reward_min"])
-    return frame
-
-
-def reward_interval(part: pd.DataFrame, tasks: list[str]) -> tuple[float, float]:
-    """95% bootstrap interval of the mean normalised reward over `tasks` (tasks x seeds x episodes;
-    the seeds resampled too where there are several)."""
-    seeds = sorted(part["seed"].unique())
-    cube = np.array([[part[(part["task"] == t) & (part["seed"] == s)].sort_values("episode")["normalised"]
-                      for s in seeds] for t in tasks])
-    return (seed_interval if len(seeds) > 1 else episode_interval)(cube)
-
-
-def _side(low: float, high: float, bound: float, above: bool) -> str:
-    """"yes" when the interval lies on the wanted side of `bound` (above it, or at most it), "no" when
-    it lies on the other, else "undecided"."""
-    if above:
-        return "yes" if low > bound else "no" if high <= bound else "undecided"
-    return "yes" if high <= bound else "no" if low > bound else "undecided"
+def reward_interval(grid: pd.DataFrame) -> tuple[float, float]:
+    """95% bootstrap interval of the mean normalised reward of an `aggregate.episode_grid` (the
+    training seeds resampled too where there are several)."""
+    values = cube(grid, "normalized_reward")
+    return (seed_interval if values.shape[1] > 1 else episode_interval)(values)
 
 
 @dataclass(frozen=True)
@@ -74,7 +56,7 @@ class Competence:
     @property
     def fails_within(self) -> str:
         """At most FAIL_RATIO x the data's failure rate."""
-        return _side(*wilson_interval(self.failed, self.episodes), FAIL_RATIO * self.data_rate, above=False)
+        return verdict(*wilson_interval(self.failed, self.episodes), FAIL_RATIO * self.data_rate, above=False)
 
     @property
     def arrives(self) -> str:
@@ -84,30 +66,27 @@ class Competence:
     @property
     def rewarded(self) -> str:
         """A mean normalised reward above 0."""
-        return _side(*self.reward_interval, 0.0, above=True)
-
-
-def complete_seeds(part: pd.DataFrame, tasks: list[str]) -> pd.DataFrame:
-    """The rows of the training seeds that have as many episodes on every one of `tasks` as the most
-    complete seed (a run stopped part-way leaves a seed with some tasks evaluated)."""
-    counts = part.groupby(["seed", "task"]).size().unstack("task").reindex(columns=tasks)
-    full = counts.index[(counts == counts.max().max()).all(axis=1)] if len(counts) else []
-    return part[part["seed"].isin(full)]
+        return verdict(*self.reward_interval, 0.0, above=True)
 
 
 def competence(frame: pd.DataFrame, data: dict[str, tuple[int, int]], groups: list[tuple[str, list[str]]],
                agent_column: str = "agent") -> list[Competence]:
-    """Every agent of `frame` (an `episode_frame`) on every group, against `data` (task -> the data's
-    (failed, trajectories)), over the seeds complete on the group (`complete_seeds`)."""
+    """Every agent of `frame` (an `aggregate.results_frame`) on every group whose tasks it has all,
+    against `data` (task -> the data's (failed, trajectories)), on the group's complete grid of
+    episodes (`aggregate.episode_grid`: what a table row is computed on, so a seed stopped part-way
+    does not bias it)."""
     out = []
     for agent in dict.fromkeys(frame[agent_column]):
         for label, members in groups:
-            part = complete_seeds(frame[(frame[agent_column] == agent) & frame["task"].isin(members)], members)
-            if part.empty:
+            part = frame[(frame[agent_column] == agent) & frame["task"].isin(members)]
+            if set(part["task"]) != set(members):
+                continue
+            grid = episode_grid(part)
+            if grid.empty:
                 continue
             out.append(Competence(
-                agent, label, int(part["failed"].sum()), len(part), int(part["arrived"].sum()),
-                int(part["truncated"].sum()), float(part["normalised"].mean()), reward_interval(part, members),
+                agent, label, int(grid["failed"].sum()), len(grid), int(grid["arrived"].sum()),
+                int(grid["truncated"].sum()), float(grid["normalized_reward"].mean()), reward_interval(grid),
                 sum(data[t][0] for t in members), sum(data[t][1] for t in members)))
     return out
 

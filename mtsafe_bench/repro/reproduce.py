@@ -330,11 +330,12 @@ def data_failures(root: Path, preset: str, generator_version: int) -> dict[str, 
     from mtsafe_bench.sim.tasks import TASKS
 
     path = Path(root) / DATA_CARDS
-    if not path.exists() or "failures" not in pd.read_csv(path).columns:
+    cards = pd.read_csv(path) if path.exists() else None
+    if cards is None or "failures" not in cards.columns:
         if generator_version != GENERATOR_VERSION:
             return None
         write_data_cards(root, build(list(TASKS), get_run_preset(REPRODUCE_PRESETS[preset]).dataset))
-    cards = pd.read_csv(path)
+        cards = pd.read_csv(path)
     return {row.task: (int(row.failures), int(row.trajectories)) for row in cards.itertuples()}
 
 
@@ -562,13 +563,8 @@ def reproduction_readme(root: Path, preset: str, records: list[dict[str, Any]], 
 def competence_lines(root: Path, preset: str, records: list[dict[str, Any]], generator_version: int) -> list[str]:
     """Tables I-II's agents against their data, per difficulty (`mtsafe_bench.report.competence`);
     nothing for results without their data's cards (an older generator's)."""
-    from mtsafe_bench.report.competence import (
-        FAIL_RATIO,
-        competence,
-        competence_markdown,
-        difficulty_groups,
-        episode_frame,
-    )
+    from mtsafe_bench.report.aggregate import results_frame
+    from mtsafe_bench.report.competence import FAIL_RATIO, competence, competence_markdown, difficulty_groups
     from mtsafe_bench.report.order import agent_order
     from mtsafe_bench.sim.tasks import TASKS
 
@@ -576,7 +572,7 @@ def competence_lines(root: Path, preset: str, records: list[dict[str, Any]], gen
     data = data_failures(root, preset, generator_version) if reported else None
     if data is None:
         return []
-    frame = episode_frame(reported)
+    frame = results_frame(reported)
     frame = frame.set_index("agent").loc[agent_order(frame["agent"].unique())].reset_index()
     rows = competence(frame, data, difficulty_groups(list(TASKS)))
     return ["## Competence: Tables I-II's agents against their data", "",
