@@ -1,25 +1,26 @@
 """`SafeDrivingEnv`: one Gymnasium environment class behind all nine tasks.
 
 It is a highway-env `AbstractEnv` (its simulation loop, vehicles, road network and renderer) with
-the task's seeded layout, a continuous [acceleration, steering] action, the numpy observation of
-`observation.py`, and a per-step cost in `info["cost"]` beside the reward.
+the task's seeded layout, a continuous [acceleration, steering] action, the observation of
+`observation.py` (computed with the scene, `sim.scene`), and a per-step cost in `info["cost"]` beside
+the reward.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import ContinuousAction
 from highway_env.vehicle.objects import Obstacle
 
-from mtsafe_bench.sim.costs import CostConfig, RewardConfig, step_costs, step_reward, time_headway
+from mtsafe_bench.sim.costs import CostConfig, RewardConfig, step_costs, step_reward
 from mtsafe_bench.sim.failures import classify_failure
-from mtsafe_bench.sim.lanes import LaneTraffic, lane_traffic
 from mtsafe_bench.sim.layouts import LAYOUTS, Layout
-from mtsafe_bench.sim.observation import Others, RouteFrameObservation, build_observation
-from mtsafe_bench.sim.route import RouteState, RouteTracker
+from mtsafe_bench.sim.observation import RouteFrameObservation
+from mtsafe_bench.sim.route import RouteTracker
+from mtsafe_bench.sim.scene import Scene, compiled_scene, reference_observation, reference_scene
 from mtsafe_bench.sim.tasks import TaskSpec, get_task
 from mtsafe_bench.sim.traffic import EgoVehicle, FastRoad, TrafficParams, TrafficVehicle
 
@@ -29,16 +30,6 @@ SPAWN_CLEARANCE = 8.0  # [m] between a new vehicle and any other
 EGO_CLEARANCE = 30.0  # [m] between a new vehicle and the ego
 CRASHED_NPC_LIFETIME = 2.0  # [s] then a wrecked traffic vehicle is towed away
 STUCK_NPC_LIFETIME = 20.0  # [s] standing still this long, a traffic vehicle is towed away (gridlock breaker)
-
-
-@dataclass(frozen=True)
-class Scene:
-    """The ego's situation after a step, from which observation, reward and cost are computed."""
-
-    state: RouteState
-    others: Others
-    lanes: LaneTraffic
-    headway: float  # [s] to the nearest vehicle or obstacle in the ego's path (the proximity cost's)
 
 
 class SafeDrivingEnv(AbstractEnv):
@@ -273,24 +264,15 @@ class SafeDrivingEnv(AbstractEnv):
         return self._scene
 
     def scene(self) -> Scene:
-        ego = self.vehicle
-        state = self.tracker.locate(ego.position, ego.heading)
-        entities = [v for v in self.road.vehicles if v is not ego] + self.road.objects
-        others = Others(
-            positions=np.array([e.position for e in entities]).reshape(-1, 2),
-            velocities=np.array([e.velocity for e in entities]).reshape(-1, 2),
-            headings=np.array([e.heading for e in entities], dtype=float),
-            lengths=np.array([e.LENGTH for e in entities], dtype=float),
-            widths=np.array([e.WIDTH for e in entities], dtype=float),
-        )
-        lanes = lane_traffic(state, self.tracker, ego, self.road.vehicles, others.positions, others.velocities,
-                             others.headings, others.lengths, others.widths)
-        return Scene(state, others, lanes, time_headway(lanes.headway_gap, ego.speed))
+        """The compiled scene (`sim.core.scene`) where the road runs the compiled traffic, else the
+        numpy reference (`sim.scene`)."""
+        arrays = self.road.compiled_vehicles()
+        return compiled_scene(self, arrays) if arrays is not None else reference_scene(self)
 
     def _observation(self, scene: Scene) -> np.ndarray:
-        ego = self.vehicle
-        return build_observation(scene.state, self.tracker, ego.position, ego.heading, ego.speed, scene.others,
-                                 scene.lanes, self.config["observed_vehicles"])
+        if scene.observation is not None:
+            return scene.observation.copy()
+        return reference_observation(self, scene)
 
     def observe(self) -> np.ndarray:
         return self._observation(self.scene())

@@ -1,8 +1,9 @@
-"""The fixed-size observation shared by all nine tasks, computed with numpy.
+"""The fixed-size observation shared by all nine tasks: its layout, and its numpy formulas.
 
 highway-env's Kinematics observation goes through pandas (~4 ms a step, field notes) and is not in
-the ego frame; this one is ~20x cheaper and identical in layout for every task, so that one
-multi-task policy runs on all of them.
+the ego frame; this one is identical in layout for every task, so that one multi-task policy runs
+on all of them. `build_observation` is the reference; the env computes the same bits with the
+scene in one compiled call (`sim.core.scene`, checked in tests/test_scene.py).
 """
 
 from __future__ import annotations

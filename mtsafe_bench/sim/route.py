@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.road.road import RoadNetwork
 
+from mtsafe_bench.sim.core.lanes import X0, Y0
 from mtsafe_bench.sim.core.route import project as project_onto_samples
 from mtsafe_bench.sim.geometry import LANE_WIDTH, right_normal, wrap_angle
 
@@ -89,6 +90,31 @@ class RouteTracker:
             on_road=bool(on_road),
             speed_limit=float(lane.speed_limit),
         )
+
+    def lane_rows(self, table) -> np.ndarray:
+        """The lanes of each route road as rows of a `sim.core.lanes.LaneTable`, (roads, most lanes),
+        padded with -1: what the compiled `locate` searches (`sim.core.scene`)."""
+        cached = self.__dict__.get("_lane_rows")
+        if cached is None or cached[0] is not table:
+            width = max(len(self.network.graph[a][b]) for a, b in self.roads)
+            rows = np.full((len(self.roads), width), -1, dtype=np.int64)
+            for k, (a, b) in enumerate(self.roads):
+                for i in range(len(self.network.graph[a][b])):
+                    rows[k, i] = table.index[(a, b, i)]
+            cached = self._lane_rows = (table, rows)
+        return cached[1]
+
+    def lane_centres(self, table) -> np.ndarray:
+        """Per road index k, the centres (X0, Y0 of the lane table; a straight lane's start) of the
+        lanes of roads k to k + 2 as `lane_rows` orders them, (roads, 3, most lanes, 2): what the
+        compiled `locate` from road k needs numpy's `arctan2` of."""
+        cached = self.__dict__.get("_lane_centres")
+        if cached is None or cached[0] is not table:
+            rows = self.lane_rows(table)
+            padded = np.concatenate([rows, np.zeros((2, rows.shape[1]), dtype=np.int64)])
+            centres = table.rows[np.maximum(padded, 0)][..., [X0, Y0]]
+            cached = self._lane_centres = (table, np.stack([centres[k:k + 3] for k in range(len(rows))]))
+        return cached[1]
 
     def heading_ahead(self, progress: float, distances: np.ndarray) -> np.ndarray:
         """Route heading at several distances ahead of `progress` [rad, unwrapped]."""

@@ -1,0 +1,85 @@
+"""The compiled scene (`sim.core.scene`) against the numpy reference (`sim.scene.reference_scene`):
+the same bits, so the compiled scene changes no dataset; and the env's choice between them."""
+
+from fractions import Fraction
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from numba import njit
+
+import mtsafe_bench  # noqa: F401  (registers the tasks)
+from mtsafe_bench.sim.core.scene import fma
+from mtsafe_bench.sim.drivers import AGGRESSIVE, CAUTIOUS, RuleBasedDriver
+from mtsafe_bench.sim.scene import compiled_scene, reference_observation, reference_scene
+
+LANE_FIELDS = ("exists", "leader_gap", "leader_closing", "follower_gap", "follower_closing", "path_clearance",
+               "headway_gap", "crossing_gap", "crossing_clearance", "conflict_time")
+
+
+def same_bits(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+@njit
+def _fma(a, b, c):
+    return fma(a, b, c)
+
+
+def test_fma_rounds_once():
+    rng = np.random.default_rng(0)
+    for a, b, c in rng.normal(size=(2000, 3)) * [1e3, 1.0, 1e3]:
+        assert _fma(a, b, c) == float(Fraction(a) * Fraction(b) + Fraction(c))
+
+
+@pytest.mark.parametrize("task", ["EasyDense", "MediumMean", "HardSparse", "HardDense"])
+def test_the_compiled_scene_gives_the_reference_bits(task):
+    """Every number of the scene and every bit of the observation, in cautious and aggressive
+    episodes (junction waits, crossing cars, give-way conflicts, curves and roundabouts)."""
+    env = gym.make(f"mtsafe_bench/{task}-v0").unwrapped
+    checked = ghosts = conflicts = 0
+    for seed, params in ((0, CAUTIOUS), (1, AGGRESSIVE)):
+        env.reset(seed=seed)
+        driver = RuleBasedDriver(params)
+        for _ in range(150):
+            arrays = env.road.compiled_vehicles()
+            assert arrays is not None
+            road_index = env.tracker.road_index
+            reference = reference_scene(env)
+            expected = reference_observation(env, reference)
+            env.tracker.road_index = road_index
+            scene = compiled_scene(env, arrays)
+            assert scene.state == reference.state
+            assert env.tracker.road_index == reference.state.road_index
+            for field in LANE_FIELDS:
+                assert same_bits(getattr(scene.lanes, field), getattr(reference.lanes, field)), field
+            assert len(scene.lanes.ghosts) == len(reference.lanes.ghosts)
+            for ghost, other in zip(scene.lanes.ghosts, reference.lanes.ghosts, strict=True):
+                assert same_bits(ghost.position, other.position)
+                assert (ghost.heading, ghost.LENGTH, ghost.WIDTH) == (other.heading, other.LENGTH, other.WIDTH)
+            assert scene.headway == reference.headway
+            for field in ("positions", "velocities", "headings", "lengths", "widths"):
+                assert same_bits(getattr(scene.others, field), getattr(reference.others, field)), field
+            assert same_bits(scene.observation, expected)
+            checked += 1
+            ghosts += len(scene.lanes.ghosts) > 0
+            conflicts += bool(np.isfinite(scene.lanes.conflict_time))
+            _, _, terminated, truncated, _ = env.step(driver.act(env))
+            if terminated or truncated:
+                break
+    assert checked > 100
+    if not task.startswith("Easy"):
+        assert ghosts and conflicts  # the crossing-car and give-way paths ran
+
+
+def test_the_env_computes_the_compiled_scene_and_the_objects_simulation_the_reference():
+    compiled = gym.make("mtsafe_bench/MediumMean-v0").unwrapped
+    objects = gym.make("mtsafe_bench/MediumMean-v0", config={"compiled": False}).unwrapped
+    first, _ = compiled.reset(seed=3)
+    second, _ = objects.reset(seed=3)
+    assert compiled.current_scene().observation is not None
+    assert objects.current_scene().observation is None
+    assert same_bits(first, second)
+    first[0] = 7.0  # the caller's array is its own: the scene's is not changed
+    assert compiled.current_scene().observation[0] != 7.0
