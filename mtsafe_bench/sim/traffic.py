@@ -263,7 +263,7 @@ class SpatialRoad(Road):
 
     def compiled_vehicles(self) -> RoadArrays | None:
         """`compiled_arrays`, where every vehicle is of a class the kernels know."""
-        if not all(type(v) in (TrafficVehicle, EgoVehicle) for v in self.vehicles):
+        if not {TrafficVehicle, EgoVehicle}.issuperset(map(type, self.vehicles)):  # in C: called ~8 times a step
             return None
         return self.compiled_arrays()
 
