@@ -126,3 +126,24 @@ def test_the_three_planners_differ_in_conditioning_and_guidance(data):
         assert agent.guidance().masks == ((True, True), (False, False))
         assert agent.training_patterns() == [(True, True)]
     assert isinstance(cdcp, CDCPAgent) and cmtdd.target == "states" and cmtdiff.target == "actions"
+
+
+def test_embedding_the_context_once_per_action_changes_no_bit(trained, data, monkeypatch):
+    """`sample(reuse_context=True)` (the default) embeds the conditions and context once for every
+    denoising step and guidance branch: the same actions, to the bit, as embedding them every time."""
+    import mtsafe_agents.common.planner as planner
+    from mtsafe_agents.common.diffusion import sample
+
+    agent, _ = trained
+    contexts = nine_task_contexts(data)
+    observations = data.datasets["EasySparse"]["observations"][:9]
+    actions = []
+    for reuse in (False, True):
+        monkeypatch.setattr(planner, "sample", lambda *a, reuse=reuse, **k: sample(*a, reuse_context=reuse, **k))
+        agent.reset(contexts)
+        steps = []
+        for step in range(3):
+            steps.append(agent.act(observations))
+            agent.observe(np.zeros(9), np.full(9, 2.0 * step))  # the cost condition moves
+        actions.append(np.stack(steps))
+    assert actions[0].tobytes() == actions[1].tobytes()

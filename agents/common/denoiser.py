@@ -59,21 +59,28 @@ class SequenceDenoiser(nn.Module):
         self.backbone = GPT2Model(config)
         self.head = nn.Linear(width, x_dim)
 
-    def forward(self, x: torch.Tensor, k: torch.Tensor, batch: dict[str, torch.Tensor],
-                mask: torch.Tensor) -> torch.Tensor:
-        rows = x.shape[0]
-        tokens = [self.embed_k(sinusoidal(k, self.width))[:, None]]
-        for i, name in enumerate(self.conditions):
-            given = self.embed_conditions[name](batch[name])
-            tokens.append(torch.where(mask[:, i:i + 1], given, self.null[i].expand(rows, -1))[:, None])
-        embedded = {}
+    def encode(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The embeddings that depend on neither x_k, nor k, nor the condition mask: each condition's
+        (before the mask picks it or the null token) and each context item's tokens. Sampling computes
+        them once for all its denoising steps and guidance branches (`diffusion.sample`)."""
+        encoded = {f"condition:{name}": self.embed_conditions[name](batch[name]) for name in self.conditions}
         for name, module in self.embed_context.items():
             e = module(batch[name])
-            embedded[name] = e[:, None] if e.dim() == 2 else e
-            tokens.append(embedded[name])
+            encoded[name] = e[:, None] if e.dim() == 2 else e
+        return encoded
+
+    def forward(self, x: torch.Tensor, k: torch.Tensor, batch: dict[str, torch.Tensor],
+                mask: torch.Tensor, encoded: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+        rows = x.shape[0]
+        encoded = self.encode(batch) if encoded is None else encoded
+        tokens = [self.embed_k(sinusoidal(k, self.width))[:, None]]
+        for i, name in enumerate(self.conditions):
+            given = encoded[f"condition:{name}"]
+            tokens.append(torch.where(mask[:, i:i + 1], given, self.null[i].expand(rows, -1))[:, None])
+        tokens += [encoded[name] for name in self.embed_context]
         sequence = self.embed_x(x)
         if self.state_context is not None:
-            sequence = sequence + embedded[self.state_context][:, -1:]
+            sequence = sequence + encoded[self.state_context][:, -1:]
         tokens.append(sequence)
         hidden = self.backbone(inputs_embeds=torch.cat(tokens, dim=1)).last_hidden_state
         return self.head(hidden[:, -self.horizon:])

@@ -84,14 +84,21 @@ class Guidance:
 
 
 def guided_eps(model: nn.Module, x: torch.Tensor, k: int, batch: dict[str, torch.Tensor],
-               guidance: Guidance) -> torch.Tensor:
-    """The guided noise for every row of `x`, all branches of `guidance` in one forward pass."""
+               guidance: Guidance, encoded: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+    """The guided noise for every row of `x`, all branches of `guidance` in one forward pass;
+    `encoded`: `model.encode(batch)`, if already computed."""
     branches = len(guidance.masks)
     rows = x.shape[0]
     mask = torch.as_tensor(guidance.masks, device=x.device).repeat_interleave(rows, dim=0)
-    repeated = {name: value.repeat(branches, *([1] * (value.dim() - 1))) for name, value in batch.items()}
+
+    def per_branch(values: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {name: value.repeat(branches, *([1] * (value.dim() - 1))) for name, value in values.items()}
+
     kk = torch.full((rows * branches,), k, device=x.device, dtype=torch.long)
-    eps = rowwise(model, x.repeat(branches, *([1] * (x.dim() - 1))), kk, repeated, mask).reshape(branches, *x.shape)
+    inputs = [x.repeat(branches, *([1] * (x.dim() - 1))), kk, per_branch(batch), mask]
+    if encoded is not None:
+        inputs.append(per_branch(encoded))
+    eps = rowwise(model, *inputs).reshape(branches, *x.shape)
     weights = torch.as_tensor(guidance.weights, device=x.device, dtype=x.dtype).reshape(-1, *([1] * x.dim()))
     return (weights * eps).sum(0)
 
@@ -113,16 +120,20 @@ def sample(
     temperature: float = 0.5,
     project: Callable[[torch.Tensor], torch.Tensor] | None = None,
     initial_scale: float = 1.0,
+    reuse_context: bool = True,
 ) -> torch.Tensor:
     """Generate one sequence of `shape` per generator (row): DDPM over all K steps, or DDIM over
     `steps` evenly spaced ones, from x_K ~ N(0, initial_scale^2 I) (below 1: DDIM's counterpart of
-    low-temperature sampling). `project` (CMTDD imposes the current state) runs after each step."""
+    low-temperature sampling). `project` (CMTDD imposes the current state) runs after each step.
+    `reuse_context`: embed the conditions and the context once for every step and branch (the same
+    bits as embedding them each time: tests/test_diffusion_agents.py; ~15% of a CPU act)."""
     device = next(iter(batch.values())).device
     x = initial_scale * slot_noise(generators, shape, device)
     if project is not None:
         x = project(x)
+    encoded = rowwise(model.encode, batch) if reuse_context else None
     for k in schedule.timesteps(method, steps):
-        eps = guided_eps(model, x, k, batch, guidance)
+        eps = guided_eps(model, x, k, batch, guidance, encoded)
         noise = slot_noise(generators, shape, device) if method == "ddpm" else None
         x = schedule.step(eps, k, x, noise, temperature)
         if project is not None:

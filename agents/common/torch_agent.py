@@ -40,16 +40,18 @@ def _pad(value: Any, rows: int, pad: int) -> Any:
     return value
 
 
-def rowwise(fn: Callable[..., torch.Tensor], *args: Any) -> torch.Tensor:
+def rowwise(fn: Callable[..., Any], *args: Any) -> Any:
     """`fn(*args)` with every per-row argument (a tensor, or a dict of tensors, whose first dimension
-    is the first tensor's) padded to at least INVARIANT_ROWS rows with copies of its first row, and the
-    result cut back: each row's result is then the same bits whatever else shares its batch, so an
-    episode acts the same alone, among others or resumed after a kill."""
-    rows = next(a for a in args if isinstance(a, torch.Tensor)).shape[0]
+    is the first one's) padded to at least INVARIANT_ROWS rows with copies of its first row, and the
+    result (a tensor or a dict of them) cut back: each row's result is then the same bits whatever
+    else shares its batch, so an episode acts the same alone, among others or resumed after a kill."""
+    first = next(a for a in args if isinstance(a, (torch.Tensor, dict)))
+    rows = (first if isinstance(first, torch.Tensor) else next(iter(first.values()))).shape[0]
     pad = INVARIANT_ROWS - rows
     if pad <= 0 or rows == 0:
         return fn(*args)
-    return fn(*(_pad(a, rows, pad) for a in args))[:rows]
+    out = fn(*(_pad(a, rows, pad) for a in args))
+    return {k: v[:rows] for k, v in out.items()} if isinstance(out, dict) else out[:rows]
 
 
 def seed_everything(seed: int) -> np.random.Generator:
