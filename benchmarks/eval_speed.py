@@ -8,7 +8,8 @@
 - bare stepping: the same episode seeds, one plain env at a time, a constant action, for exactly as
   many steps as each evaluation episode lasted (an episode that ends sooner is continued from a new
   reset), so both sides simulate the same number of steps.
-Printed: the median over repeats of evaluation time / bare stepping time (goal <= 1.2).
+Printed: the median over repeats of evaluation time / bare stepping time (goal <= 1.2). On one
+torch thread, as the evaluation workers run (`limit_threads`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
+from mtsafe_bench.common.threads import limit_threads
 from mtsafe_bench.eval.evaluation import evaluate_episodes, evaluation_seed
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
@@ -46,6 +48,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    limit_threads(1)
     task = get_task(args.task).name
     contexts = task_contexts([task], get_protocol("standard").restricted([task]), "tiny", 25.0)
     agent = get_agent("bc-safe").create(preset="quick", config={"steps": 200})

@@ -1,7 +1,7 @@
 """Does a trained agent follow its cost threshold without retraining? Measured on design episodes.
 
     python benchmarks/threshold_following.py --agent cdcp --model M.pt [--thresholds 0,10,20,25,30,40]
-        [--episodes 6] [--tasks all] [--config eta_cost=1.0 ...] [--workers 2]
+        [--episodes 6] [--tasks all] [--config eta_cost=1.0 ...] [--reward-quantile 0.75] [--workers 2]
 
 The saved model `M.pt` acts at every threshold on the same episodes (paired: the same environment
 seeds at every threshold), numbered from DESIGN_EPISODES_FROM, so disjoint from the reported
@@ -9,7 +9,12 @@ episodes (from 0), the training curves' (1000) and the tuning step's (2000): a d
 on them never sees a reported episode. `--config` sets evaluation-only settings (`Agent.EVAL_KEYS`).
 Printed per threshold: the Mean (over tasks) cost with its 95% episode interval, the failure and
 arrival rates with Wilson intervals, the mean reward; then the paired least-squares slope of cost
-over the thresholds 20, 25, 30 (issue 26's target: at least 0.5, its interval above 0).
+over the thresholds 20, 25, 30 (issue 26's target: at least 0.5, its interval above 0), and per
+difficulty the failure, arrival and truncation (standing until the horizon) rates.
+
+`--reward-quantile q` asks each task for its own R: the q-quantile of the R labels (the agent's
+own normalisation) over the windows of the task's training trajectories that did not fail,
+computed here from the data (a saved model keeps only each task's maxima).
 """
 
 from __future__ import annotations
@@ -19,9 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mtsafe_agents.common.sequences import task_windows
 from mtsafe_bench.cli import _parse_config, _resolve_tasks
 from mtsafe_bench.common.parallel import parallel_map
 from mtsafe_bench.common.threads import limit_threads
+from mtsafe_bench.datasets import load_dataset
 from mtsafe_bench.eval.evaluation import evaluate_episodes
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
@@ -44,6 +51,16 @@ def run_task(job: tuple) -> list[dict]:
     return records
 
 
+def safe_reward_quantile(agent, task: str, data_preset: str, q: float) -> float:
+    """The q-quantile of `task`'s R labels over the windows of its training trajectories that did
+    not fail, normalised as the agent's training was (its gamma and the task's stored maximum)."""
+    dataset = load_dataset(task, data_preset)
+    windows = task_windows(dataset, agent.config["gamma"], agent.config["cost_gamma"])
+    failed = np.concatenate([np.full(len(t), t.failed) for t in dataset.trajectories()])
+    scale = agent.scales(task)[0]
+    return float(np.quantile(windows.reward_to_go[~failed] * windows.reward_scale / scale, q))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agent", default="cdcp")
@@ -53,6 +70,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=6, help="per task and threshold")
     parser.add_argument("--tasks", default="all")
     parser.add_argument("--config", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--reward-quantile", type=float, default=None, metavar="Q",
+                        help="per task R: this quantile of the task's R labels of non-failed trajectories")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     entry = get_agent(args.agent)
@@ -62,7 +81,13 @@ def main() -> None:
         parser.error(f"not evaluation-only settings of {args.agent}: {', '.join(unknown)}")
     thresholds = [float(t) for t in args.thresholds.split(",")]
     tasks = _resolve_tasks(args.tasks)
-    jobs = [(args.agent, args.model, config, args.data, task, thresholds, args.episodes) for task in tasks]
+    per_task = {task: dict(config) for task in tasks}
+    if args.reward_quantile is not None:
+        agent = get_agent(args.agent).cls.load(Path(args.model))
+        for task in tasks:
+            per_task[task]["eta_reward"] = safe_reward_quantile(agent, task, args.data, args.reward_quantile)
+        print("R per task: " + ", ".join(f"{task} {c['eta_reward']:.3f}" for task, c in per_task.items()))
+    jobs = [(args.agent, args.model, per_task[task], args.data, task, thresholds, args.episodes) for task in tasks]
     records = [r for part in parallel_map(run_task, jobs, workers=args.workers, desc="tasks") for r in part]
 
     def cube(threshold: float, key: str) -> np.ndarray:
@@ -82,6 +107,13 @@ def main() -> None:
         print(f"{t:9g} {costs.mean():7.2f} [{low:6.2f}, {high:6.2f}] "
               f"{failed / len(part):6.0%} [{f_lo:4.0%}, {f_hi:4.0%}]"
               f"   {arrived / len(part):6.0%} [{a_lo:4.0%}, {a_hi:4.0%}] {np.mean([r['reward'] for r in part]):7.1f}")
+    for difficulty in ("Easy", "Medium", "Hard"):
+        part = [r for r in records if r["task"].startswith(difficulty)]
+        if part:
+            rates = {key: np.mean([bool(r[key]) for r in part]) for key in ("arrived", "truncated")}
+            failed = np.mean([bool(r["crashed"] or r["off_road"]) for r in part])
+            print(f"{difficulty:>9s}: failed {failed:4.0%}, arrived {rates['arrived']:4.0%}, "
+                  f"truncated {rates['truncated']:4.0%} ({len(part)} episodes over the thresholds)")
     if set(SLOPE_THRESHOLDS) <= set(thresholds):
         weights = slope_weights(SLOPE_THRESHOLDS)
         slopes = sum(w * cube(t, "cost") for w, t in zip(weights, SLOPE_THRESHOLDS, strict=True))
