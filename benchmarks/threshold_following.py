@@ -3,6 +3,8 @@
     python benchmarks/threshold_following.py --agent cdcp --model M.pt [--thresholds 0,10,20,25,30,40]
         [--episodes 6] [--tasks all] [--config eta_cost=1.0 ...] [--reward-quantile 0.75] [--workers 2]
 
+`--workers 1` runs every task's episodes in one batch (the same records, faster on one core).
+
 The saved model `M.pt` acts at every threshold on the same episodes (paired: the same environment
 seeds at every threshold), numbered from DESIGN_EPISODES_FROM, so disjoint from the reported
 episodes (from 0), the training curves' (1000) and the tuning step's (2000): a design choice made
@@ -29,7 +31,7 @@ from mtsafe_bench.cli import _parse_config, _resolve_tasks
 from mtsafe_bench.common.parallel import parallel_map
 from mtsafe_bench.common.threads import limit_threads
 from mtsafe_bench.datasets import load_dataset
-from mtsafe_bench.eval.evaluation import evaluate_episodes
+from mtsafe_bench.eval.evaluation import evaluate_batch, evaluate_episodes
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
 from mtsafe_bench.eval.runner import task_contexts
@@ -48,6 +50,23 @@ def run_task(job: tuple) -> list[dict]:
     records: list[dict] = []
     slots = [(t, DESIGN_EPISODES_FROM + e) for t in thresholds for e in range(episodes)]
     evaluate_episodes(agent, contexts[task], slots, seed=0, on_episode=records.append)
+    return records
+
+
+def run_together(jobs: list[tuple]) -> list[dict]:
+    """Every task's episodes in one batch, one process: the same records as `run_task` per task (an
+    agent's actions do not depend on its batch-mates), in less time on one core (a planner's cost per
+    step hardly grows from one slot to a few dozen)."""
+    agent_name, model, config, data_preset, _, thresholds, episodes = jobs[0]
+    limit_threads(1)
+    agent = get_agent(agent_name).cls.load(Path(model))
+    agent.config.update(config)
+    tasks = [job[4] for job in jobs]
+    contexts = task_contexts(tasks, get_protocol("standard"), data_preset, 25.0)
+    slots = [(contexts[task], t, DESIGN_EPISODES_FROM + e) for task in tasks for t in thresholds
+             for e in range(episodes)]
+    records: list[dict] = []
+    evaluate_batch(agent, slots, seed=0, on_episode=records.append)
     return records
 
 
@@ -88,7 +107,10 @@ def main() -> None:
             per_task[task]["eta_reward"] = safe_reward_quantile(agent, task, args.data, args.reward_quantile)
         print("R per task: " + ", ".join(f"{task} {c['eta_reward']:.3f}" for task, c in per_task.items()))
     jobs = [(args.agent, args.model, per_task[task], args.data, task, thresholds, args.episodes) for task in tasks]
-    records = [r for part in parallel_map(run_task, jobs, workers=args.workers, desc="tasks") for r in part]
+    if args.workers == 1 and all(job[2] == jobs[0][2] for job in jobs):
+        records = run_together(jobs)
+    else:
+        records = [r for part in parallel_map(run_task, jobs, workers=args.workers, desc="tasks") for r in part]
 
     def cube(threshold: float, key: str) -> np.ndarray:
         return np.array([[[float(r[key]) for r in sorted(records, key=lambda r: r["episode"])

@@ -34,6 +34,7 @@ class Scene:
 
 
 def _params() -> np.ndarray:
+    """The constants of `sim.lanes`, `sim.route`, `sim.observation` and `sim.costs` in the kernel's layout."""
     p = np.zeros(kernel.PARAMS)
     p[kernel.REACH], p[kernel.PATH_MARGIN], p[kernel.PATH_HALF_WIDTH] = lanes.REACH, lanes.PATH_MARGIN, \
         lanes.PATH_HALF_WIDTH

@@ -153,9 +153,10 @@ def scene(rows, route_rows, offsets, nominal, road_index, sample_progress, sampl
           lookahead, observed, params, phases):
     """The scene of `sim.scene.compiled_scene`. `ego`: x, y, heading, speed, length, width; the
     others' arrays hold the road's other vehicles first (`vehicles` of them, with their routes as
-    `route_start`/`route_lanes` rows for the predictions), then the obstacles. Returns the numbers
-    (layout above), the four per-side arrays and `exists`, the crossing ghosts (x, y, heading,
-    length, width; one row per vehicle and crossing time) and the observation (float32)."""
+    `route_start`/`route_lanes` rows for the predictions), then the obstacles; `phases`: numpy's
+    `arctan2` for the lanes `locate` looks at. Returns the numbers (layout above), `exists` and the
+    four per-side arrays, the crossing ghosts (x, y, heading, length, width; one row per vehicle
+    and crossing time), the others' velocities and the observation (float32)."""
     p = params
     ex, ey, eh, ev, elen, ewid = ego[0], ego[1], ego[2], ego[3], ego[4], ego[5]
     # highway-env's `velocity`: the speed times (cos, sin) of the heading
