@@ -82,7 +82,11 @@ class PlannerConfig:
 # Sizes the diffusion planners share below `paper`, so that the three compare at equal cost. `cpu`
 # trains on the `cpu` datasets, 6000 steps in under an hour of one core (docs/agents.md, docs/performance.md).
 CPU_SIZES: dict[str, Any] = dict(width=128, layers=3, inner=512, dropout=0.0, diffusion_steps=100, horizon=8,
-                                 prompt_pairs=5, batch_per_task=16, lr=5e-4, sampler="ddim", sampling_steps=5,
+                                 prompt_pairs=5, batch_per_task=16, lr=5e-4, sampler="ddim",
+                                 # 10 DDIM steps, not 5: with 5, CDCP's steering zig-zagged off straight roads and
+                                 # its Hard cars stood at junctions (failed 26%, arrived 47% of its design
+                                 # episodes; 10: 12%, 83%; docs/agents.md, "DDIM steps"); evaluation-only
+                                 sampling_steps=10,
                                  steps=6000, checkpoint_every=1000, device="cpu",
                                  # test-time R and C: the paper's 0.9 asks for more reward-to-go than 90% of
                                  # our windows show, safe or not, and the planners drove into collisions

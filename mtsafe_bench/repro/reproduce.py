@@ -209,11 +209,13 @@ STEP_SECONDS: dict[str, dict[str, float]] = {
 DEFAULT_STEP_SECONDS = 0.05
 # Seconds of one core per environment step of an evaluation, the agent's `act` included, measured in
 # the `cpu` reproduction of 2026-12-17 (one thread per job beside another job; the finished jobs'
-# evaluation time over their episodes' steps): CDCP 6.9 ms (its denoiser runs 3 guidance branches x 5
-# DDIM steps per action, ~5.7 ms, on batches of up to 270 episodes x 3 rows), MTCDT 2.4 ms,
-# MTCOptiDICE 1.2 ms (an MLP: the environments' own cost). CMTDiff and CMTDD run CDCP's denoiser.
+# evaluation time over their episodes' steps): CDCP 6.9 ms at 5 DDIM steps per action (3 guidance
+# branches each, on batches of up to 270 episodes x 3 rows; the environments ~1 ms of it), MTCDT 2.4 ms,
+# MTCOptiDICE 1.2 ms (an MLP: the environments' own cost). The planners now take 10 DDIM steps and
+# embed their context once per action: 2.0x the denoising, less 15% (docs/performance.md), ~11.5 ms.
+# CMTDiff and CMTDD run CDCP's denoiser.
 EPISODE_STEPS = 400
-EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.007, "CMTDiffAgent": 0.007, "CMTDDAgent": 0.007,
+EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0115, "CMTDiffAgent": 0.0115, "CMTDDAgent": 0.0115,
                                        "MTCDTAgent": 0.0025}
 DEFAULT_EVAL_STEP_SECONDS = 0.0013
 
