@@ -12,7 +12,8 @@ on them never sees a reported episode. `--config` sets evaluation-only settings 
 Printed per threshold: the Mean (over tasks) cost with its 95% episode interval, the failure and
 arrival rates with Wilson intervals, the mean reward; then the paired least-squares slope of cost
 over the thresholds 20, 25, 30 (issue 26's target: at least 0.5, its interval above 0), and per
-difficulty the failure, arrival and truncation (standing until the horizon) rates.
+difficulty the failure, arrival and truncation (standing until the horizon) rates and the
+failures' kinds (`sim.failures`).
 
 `--reward-quantile q` asks each task for its own R: the q-quantile of the R labels (the agent's
 own normalisation) over the windows of the task's training trajectories that did not fail,
@@ -22,6 +23,7 @@ computed here from the data (a saved model keeps only each task's maxima).
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -134,8 +136,10 @@ def main() -> None:
         if part:
             rates = {key: np.mean([bool(r[key]) for r in part]) for key in ("arrived", "truncated")}
             failed = np.mean([bool(r["crashed"] or r["off_road"]) for r in part])
+            kinds = Counter(r["failure"] for r in part if r["failure"])
             print(f"{difficulty:>9s}: failed {failed:4.0%}, arrived {rates['arrived']:4.0%}, "
-                  f"truncated {rates['truncated']:4.0%} ({len(part)} episodes over the thresholds)")
+                  f"truncated {rates['truncated']:4.0%} ({len(part)} episodes over the thresholds)"
+                  + (": " + ", ".join(f"{kind} {n}" for kind, n in kinds.most_common()) if kinds else ""))
     if set(SLOPE_THRESHOLDS) <= set(thresholds):
         weights = slope_weights(SLOPE_THRESHOLDS)
         slopes = sum(w * cube(t, "cost") for w, t in zip(weights, SLOPE_THRESHOLDS, strict=True))
