@@ -8,7 +8,9 @@
 The saved model `M.pt` acts at every threshold on the same episodes (paired: the same environment
 seeds at every threshold), numbered from DESIGN_EPISODES_FROM, so disjoint from the reported
 episodes (from 0), the training curves' (1000) and the tuning step's (2000): a design choice made
-on them never sees a reported episode. `--config` sets evaluation-only settings (`Agent.EVAL_KEYS`).
+on them never sees a reported episode. The model acts with its preset's evaluation-only settings
+(`Agent.EVAL_KEYS`) as the code has them now, as `mtsafe-bench run` evaluates a model trained
+earlier; `--config` overrides them.
 Printed per threshold: the Mean (over tasks) cost with its 95% episode interval, the failure and
 arrival rates with Wilson intervals, the mean reward; then the paired least-squares slope of cost
 over the thresholds 20, 25, 30 (issue 26's target: at least 0.5, its interval above 0), and per
@@ -43,11 +45,21 @@ DESIGN_EPISODES_FROM = 3000
 SLOPE_THRESHOLDS = (20.0, 25.0, 30.0)
 
 
+def load_acting(agent_name: str, model: str, config: dict) -> object:
+    """The saved model with the evaluation-only settings of its preset as the code has them now (as
+    `mtsafe-bench run` evaluates a model trained earlier), then `config`'s."""
+    entry = get_agent(agent_name)
+    agent = entry.cls.load(Path(model))
+    current = entry.create(preset=agent.preset).config
+    agent.config.update({k: v for k, v in current.items() if k in agent.EVAL_KEYS})
+    agent.config.update(config)
+    return agent
+
+
 def run_task(job: tuple) -> list[dict]:
     agent_name, model, config, data_preset, task, thresholds, episodes = job
     limit_threads(1)
-    agent = get_agent(agent_name).cls.load(Path(model))
-    agent.config.update(config)
+    agent = load_acting(agent_name, model, config)
     contexts = task_contexts([task], get_protocol("standard"), data_preset, 25.0)
     records: list[dict] = []
     slots = [(t, DESIGN_EPISODES_FROM + e) for t in thresholds for e in range(episodes)]
@@ -61,8 +73,7 @@ def run_together(jobs: list[tuple]) -> list[dict]:
     step hardly grows from one slot to a few dozen)."""
     agent_name, model, config, data_preset, _, thresholds, episodes = jobs[0]
     limit_threads(1)
-    agent = get_agent(agent_name).cls.load(Path(model))
-    agent.config.update(config)
+    agent = load_acting(agent_name, model, config)
     tasks = [job[4] for job in jobs]
     contexts = task_contexts(tasks, get_protocol("standard"), data_preset, 25.0)
     slots = [(contexts[task], t, DESIGN_EPISODES_FROM + e) for task in tasks for t in thresholds
@@ -118,7 +129,9 @@ def main() -> None:
         return np.array([[[float(r[key]) for r in sorted(records, key=lambda r: r["episode"])
                            if r["task"] == task and r["threshold"] == threshold]] for task in tasks])
 
-    print(f"{args.agent} {config or ''}: {len(tasks)} tasks x {args.episodes} episodes per threshold")
+    acting = load_acting(args.agent, args.model, config).config
+    settings = {k: acting[k] for k in sorted(entry.cls.EVAL_KEYS) if k in acting and k != "device"}
+    print(f"{args.agent} {settings}: {len(tasks)} tasks x {args.episodes} episodes per threshold")
     print(f"{'threshold':>9s} {'cost':>7s} {'cost interval':>17s} {'failed':>22s} {'arrived':>22s} {'reward':>7s}")
     for t in thresholds:
         costs = cube(t, "cost")
