@@ -156,6 +156,14 @@ def test_the_estimate_takes_the_episode_lengths_a_run_has_measured(tmp_path):
     job = next(j for j in plan_jobs("cpu") if j.label == "cdcp-nocost s0")
     default, measured = estimate_seconds(job, "cpu")["eval_s"], estimate_seconds(job, "cpu", None, lengths)["eval_s"]
     assert measured == pytest.approx(default * 1000 / EPISODE_STEPS)
+    # the job's own results configuration first: an evaluation-only change leaves older episodes beside
+    from mtsafe_bench.repro.reproduce import job_plan
+
+    plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], "cpu", None)
+    append_result(tmp_path / "results" / "standard" / "cdcp-nocost-y.jsonl",
+                  {"agent": "cdcp-nocost", "length": 200, "config_hash": plan.config_hash})
+    own = estimate_seconds(job, "cpu", None, episode_lengths(tmp_path))["eval_s"]
+    assert own == pytest.approx(default * 200 / EPISODE_STEPS)
 
 
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):

@@ -149,9 +149,11 @@ def job_plan(agent: str, config: dict[str, Any], protocol: str, preset: str, roo
 
 
 def episode_lengths(root: Path) -> dict[str, float]:
-    """The mean length of the finished evaluation episodes under `root`, per agent label and per
-    agent class (a model that stands until the horizon runs 1000 steps an episode, one that crashes
-    a few; CDCP's ablations are CDCP's class): what the dry run assumes of the rest of a run."""
+    """The mean length of the finished evaluation episodes under `root`, per results configuration
+    (`hash:<config_hash>`), per agent label and per agent class (a model that stands until the
+    horizon runs 1000 steps an episode, one that crashes a few; CDCP's ablations are CDCP's class):
+    what the dry run assumes of the rest of a run, the job's own configuration's first (an
+    evaluation-only change leaves the older configuration's episodes beside the new ones)."""
     from mtsafe_bench.eval.registry import get_agent
     from mtsafe_bench.eval.results import read_results
 
@@ -159,7 +161,8 @@ def episode_lengths(root: Path) -> dict[str, float]:
     for record in read_results(Path(root) / "results"):
         if "length" in record:
             family = get_agent(record["agent"].split("[")[0]).cls.__name__
-            for key in (record["agent"], family):
+            keys = [record["agent"], family] + ([f"hash:{record['config_hash']}"] if "config_hash" in record else [])
+            for key in keys:
                 lengths.setdefault(key, []).append(record["length"])
     return {key: sum(values) / len(values) for key, values in lengths.items()}
 
@@ -167,8 +170,9 @@ def episode_lengths(root: Path) -> dict[str, float]:
 def estimate_seconds(job: Job, preset: str, root: Path | None = None,
                      lengths: dict[str, float] | None = None) -> dict[str, float]:
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
-    model is already trained under `root`), evaluation episodes x steps per episode (the mean of the
-    label's, else its class's, finished episodes in `lengths`, else EPISODE_STEPS) x the class's
+    model is already trained under `root`), evaluation episodes x steps per episode (the mean of its
+    configuration's, else its label's, else its class's finished episodes in `lengths`, else
+    EPISODE_STEPS) x the class's
     seconds per environment step (docs/performance.md)."""
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, None if root is None else Path(root))
@@ -188,7 +192,8 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None,
     seen = [t for t in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(t)]
     episodes += len(plan.tuning_grid) * len(seen) * run_preset.tuning_episodes  # the tuning step
     lengths = lengths or {}
-    measured = lengths.get(plan.label, lengths.get(plan.entry.cls.__name__, EPISODE_STEPS))
+    measured = lengths.get(f"hash:{plan.config_hash}",
+                           lengths.get(plan.label, lengths.get(plan.entry.cls.__name__, EPISODE_STEPS)))
     steps_per_episode = run_preset.max_steps or measured
     step_cost = EVAL_STEP_SECONDS.get(plan.entry.cls.__name__, DEFAULT_EVAL_STEP_SECONDS)
     evaluation = episodes * steps_per_episode * step_cost
