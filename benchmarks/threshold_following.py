@@ -25,6 +25,7 @@ computed here from the data (a saved model keeps only each task's maxima).
 from __future__ import annotations
 
 import argparse
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -104,6 +105,8 @@ def main() -> None:
     parser.add_argument("--config", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--reward-quantile", type=float, default=None, metavar="Q",
                         help="per task R: this quantile of the task's R labels of non-failed trajectories")
+    parser.add_argument("--records", type=Path, default=None, metavar="FILE",
+                        help="also write every episode's record here (JSON lines)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     entry = get_agent(args.agent)
@@ -129,6 +132,8 @@ def main() -> None:
         return np.array([[[float(r[key]) for r in sorted(records, key=lambda r: r["episode"])
                            if r["task"] == task and r["threshold"] == threshold]] for task in tasks])
 
+    if args.records is not None:
+        args.records.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
     acting = load_acting(args.agent, args.model, config).config
     settings = {k: acting[k] for k in sorted(entry.cls.EVAL_KEYS) if k in acting and k != "device"}
     print(f"{args.agent} {settings}: {len(tasks)} tasks x {args.episodes} episodes per threshold")
