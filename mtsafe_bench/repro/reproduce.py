@@ -172,8 +172,7 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None,
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
     model is already trained under `root`), evaluation episodes x steps per episode (the mean of its
     configuration's, else its label's, else its class's finished episodes in `lengths`, else
-    EPISODE_STEPS) x the class's
-    seconds per environment step (docs/performance.md)."""
+    EPISODE_STEPS) x the class's seconds per environment step (docs/performance.md)."""
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, None if root is None else Path(root))
     config = plan.config
