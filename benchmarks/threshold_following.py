@@ -36,7 +36,7 @@ from mtsafe_bench.cli import _parse_config, _resolve_tasks
 from mtsafe_bench.common.parallel import parallel_map
 from mtsafe_bench.common.threads import limit_threads
 from mtsafe_bench.datasets import load_dataset
-from mtsafe_bench.eval.evaluation import evaluate_batch, evaluate_episodes
+from mtsafe_bench.eval.evaluation import evaluate_batch
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
 from mtsafe_bench.eval.runner import task_contexts
@@ -58,20 +58,15 @@ def load_acting(agent_name: str, model: str, config: dict) -> object:
 
 
 def run_task(job: tuple) -> list[dict]:
-    agent_name, model, config, data_preset, task, thresholds, episodes = job
-    limit_threads(1)
-    agent = load_acting(agent_name, model, config)
-    contexts = task_contexts([task], get_protocol("standard"), data_preset, 25.0)
-    records: list[dict] = []
-    slots = [(t, DESIGN_EPISODES_FROM + e) for t in thresholds for e in range(episodes)]
-    evaluate_episodes(agent, contexts[task], slots, seed=0, on_episode=records.append)
-    return records
+    """One task's episodes (a worker's job)."""
+    return run_together([job])
 
 
 def run_together(jobs: list[tuple]) -> list[dict]:
-    """Every task's episodes in one batch, one process: the same records as `run_task` per task (an
-    agent's actions do not depend on its batch-mates), in less time on one core (a planner's cost per
-    step hardly grows from one slot to a few dozen)."""
+    """The jobs' tasks' episodes in one batch, one process (the jobs share the agent and its
+    settings): the same records as one batch per task (an agent's actions do not depend on its
+    batch-mates), in less time on one core (a planner's cost per step hardly grows from one slot to
+    a few dozen)."""
     agent_name, model, config, data_preset, _, thresholds, episodes = jobs[0]
     limit_threads(1)
     agent = load_acting(agent_name, model, config)
@@ -117,8 +112,8 @@ def main() -> None:
     thresholds = [float(t) for t in args.thresholds.split(",")]
     tasks = _resolve_tasks(args.tasks)
     per_task = {task: dict(config) for task in tasks}
+    agent = load_acting(args.agent, args.model, config)  # for the R quantiles' scales and the header
     if args.reward_quantile is not None:
-        agent = get_agent(args.agent).cls.load(Path(args.model))
         for task in tasks:
             per_task[task]["eta_reward"] = safe_reward_quantile(agent, task, args.data, args.reward_quantile)
         print("R per task: " + ", ".join(f"{task} {c['eta_reward']:.3f}" for task, c in per_task.items()))
@@ -134,8 +129,7 @@ def main() -> None:
 
     if args.records is not None:
         args.records.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
-    acting = load_acting(args.agent, args.model, config).config
-    settings = {k: acting[k] for k in sorted(entry.cls.EVAL_KEYS) if k in acting and k != "device"}
+    settings = {k: agent.config[k] for k in sorted(entry.cls.EVAL_KEYS) if k in agent.config and k != "device"}
     print(f"{args.agent} {settings}: {len(tasks)} tasks x {args.episodes} episodes per threshold")
     print(f"{'threshold':>9s} {'cost':>7s} {'cost interval':>17s} {'failed':>22s} {'arrived':>22s} {'reward':>7s}")
     for t in thresholds:

@@ -177,11 +177,11 @@ def scene(rows, route_rows, offsets, nominal, road_index, sample_progress, sampl
     for i in range(3):
         exists[i] = 0 <= lane_id + i - 1 < lanes
     n = positions.shape[0]
-    near = np.zeros(n, dtype=np.bool_)
+    distance = np.empty(n)  # from the ego, every range test's (numpy's `norm(axis=1)` rounds the same)
     for j in range(n):
         dx, dy = positions[j, 0] - ex, positions[j, 1] - ey
-        near[j] = math.sqrt(dx * dx + dy * dy) < p[REACH]
-    idx = np.flatnonzero(near)
+        distance[j] = math.sqrt(dx * dx + dy * dy)
+    idx = np.flatnonzero(distance < p[REACH])
     count = idx.shape[0]
     near_positions, near_velocities = np.empty((count, 2)), np.empty((count, 2))
     near_headings, near_lengths, near_widths = np.empty(count), np.empty(count), np.empty(count)
@@ -203,9 +203,8 @@ def scene(rows, route_rows, offsets, nominal, road_index, sample_progress, sampl
     # -- crossing cars (sim.lanes.crossing_ghosts, crossing_gap)
     crossing = np.zeros(vehicles, dtype=np.bool_)
     for j in range(vehicles):
-        dx, dy = positions[j, 0] - ex, positions[j, 1] - ey
         crossing[j] = (speeds[j] >= 1.0 and abs(math.sin(headings[j] - eh)) >= 0.5
-                       and not math.sqrt(dx * dx + dy * dy) > p[CROSSING_RANGE])
+                       and not distance[j] > p[CROSSING_RANGE])
     ghosts = _predicted(rows, route_start, route_lanes, positions, headings, speeds, lengths, widths,
                         np.flatnonzero(crossing), crossing_times)
     crossing_gap, crossing_room = np.inf, np.inf
@@ -236,8 +235,7 @@ def scene(rows, route_rows, offsets, nominal, road_index, sample_progress, sampl
         path = points_at(along_path, lane_id * lw, sample_progress, sample_points, sample_normals)
         movers = np.zeros(vehicles, dtype=np.bool_)
         for j in range(vehicles):
-            dx, dy = positions[j, 0] - ex, positions[j, 1] - ey
-            movers[j] = speeds[j] >= 0.5 and not math.sqrt(dx * dx + dy * dy) > p[CONFLICT_RANGE]
+            movers[j] = speeds[j] >= 0.5 and not distance[j] > p[CONFLICT_RANGE]
         predicted = _predicted(rows, route_start, route_lanes, positions, headings, speeds, lengths, widths,
                                np.flatnonzero(movers), conflict_times)
         steps = conflict_times.shape[0]
@@ -254,7 +252,7 @@ def scene(rows, route_rows, offsets, nominal, road_index, sample_progress, sampl
         headway = max(headway_gap, 0.0) / ev
     numbers[HEADWAY] = headway
 
-    obs = _observation(numbers, exists, leader_gap, leader_closing, follower_gap, follower_closing, give_way,
+    obs = _observation(numbers, exists, leader_gap, leader_closing, follower_gap, follower_closing, give_way, distance,
                        sample_progress, sample_points, sample_normals, sample_headings, sample_limits, route_length,
                        ego, positions, velocities, headings, lookahead, observed, p)
     return numbers, exists, leader_gap, leader_closing, follower_gap, follower_closing, ghosts, velocities, obs
@@ -287,10 +285,11 @@ def _predicted(rows, route_start, route_lanes, positions, headings, speeds, leng
 
 
 @njit(cache=True)
-def _observation(numbers, exists, leader_gap, leader_closing, follower_gap, follower_closing, give_way,
+def _observation(numbers, exists, leader_gap, leader_closing, follower_gap, follower_closing, give_way, distance,
                  sample_progress, sample_points, sample_normals, sample_headings, sample_limits, route_length, ego,
                  positions, velocities, headings, lookahead, observed, p):
-    """`sim.observation.build_observation`, in its order: ego, route, lane traffic, aim point, vehicles."""
+    """`sim.observation.build_observation`, in its order: ego, route, lane traffic, aim point, vehicles
+    (`distance`: each other vehicle's and obstacle's from the ego)."""
     ex, ey, eh, ev = ego[0], ego[1], ego[2], ego[3]
     lw = p[LANE_WIDTH]
     lane_id, lanes, r = numbers[LANE_ID], numbers[LANES], numbers[LATERAL]
@@ -346,12 +345,7 @@ def _observation(numbers, exists, leader_gap, leader_closing, follower_gap, foll
     out[i], out[i + 1] = (ox * c + oy * s) / p[AIM_SCALE], (-ox * s + oy * c) / p[AIM_SCALE]
     i += 2
     # the nearest vehicles in the ego frame
-    n = positions.shape[0]
-    if n:
-        distance = np.empty(n)
-        for j in range(n):
-            dx, dy = positions[j, 0] - ex, positions[j, 1] - ey
-            distance[j] = math.sqrt(dx * dx + dy * dy)
+    if distance.shape[0]:
         order = np.argsort(distance, kind="mergesort")
         evx, evy = ev * c, ev * s
         chosen = order[:observed]
