@@ -5,7 +5,7 @@ the collision test agree to rounding."""
 import gymnasium as gym
 import numpy as np
 import pytest
-from highway_env.road.road import Road
+from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark
 
@@ -50,6 +50,31 @@ def test_lane_projections_match_highway_env_on_every_lane(scenario):
                     lane.distance_with_heading(point, heading), abs=TOLERANCE)
                 if lane.on_lane(point, margin=1.0):  # the neighbour search's margin: its box skip loses nothing
                     assert near_lane(table.rows, row, *point)
+
+
+@pytest.mark.parametrize("scenario", sorted(LAYOUTS))
+def test_the_compiled_closest_lane_lookup_gives_highway_envs_lane(scenario, monkeypatch):
+    """Where a car is placed (`Vehicle.__init__`): random points and headings, and the points where
+    each lane starts and ends along its own heading, where lanes that share an end tie (the tied
+    lanes are then ranked by highway-env's own distances)."""
+    from mtsafe_bench.sim import network as lookup
+
+    settled, tied_lane = [], lookup.tied_lane
+    monkeypatch.setattr(lookup, "tied_lane", lambda *args: settled.append(args[1]) or tied_lane(*args))
+    rng = np.random.default_rng(1)
+    for seed in range(2):
+        network = LAYOUTS[scenario](np.random.default_rng(seed)).network
+        assert isinstance(network, lookup.LookupNetwork)
+        queries = []
+        for lane in network.lanes_list():
+            for s in (0.0, lane.length, rng.uniform(0, lane.length)):
+                queries.append((lane.position(s, 0.0), lane.heading_at(s)))
+            queries.append((lane.position(rng.uniform(-5, lane.length + 5), rng.uniform(-6, 6)),
+                            rng.uniform(-np.pi, np.pi)))
+        for point, heading in queries:
+            expected = RoadNetwork.get_closest_lane_index(network, point, heading)
+            assert network.get_closest_lane_index(point, heading) == expected
+    assert settled  # some lookups were near ties, settled by highway-env's distances
 
 
 @pytest.mark.parametrize("task", ["EasyDense", "MediumMean", "HardDense"])

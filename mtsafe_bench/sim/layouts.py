@@ -28,6 +28,7 @@ from mtsafe_bench.sim.geometry import (
     add_straight_road,
     tangent_lane,
 )
+from mtsafe_bench.sim.network import LookupNetwork
 
 Road = tuple[str, str]
 
@@ -72,7 +73,7 @@ def easy_layout(rng: np.random.Generator) -> Layout:
     radius = float(rng.uniform(40.0, 150.0))
     if angle > 0:  # right turn: lane 0 is the outer lane, keep the inner one drivable
         radius += (lanes - 1) * LANE_WIDTH
-    net = RoadNetwork()
+    net = LookupNetwork()
     pose = Pose(np.zeros(2), 0.0)
     pose = add_straight_road(net, "s1", "c1", pose, first, lanes=lanes, speed_limit=limit)
     pose = add_arc_road(net, "c1", "s2", pose, radius, angle, lanes=lanes, speed_limit=limit)
@@ -93,7 +94,7 @@ def medium_layout(rng: np.random.Generator) -> Layout:
     inner = turn_radius + LANE_WIDTH / 2
     arm = lambda: float(rng.uniform(50.0, 90.0))  # noqa: E731
     link = float(rng.uniform(70.0, 130.0))
-    net = RoadNetwork()
+    net = LookupNetwork()
     kw = dict(turn_radius=turn_radius, speed_limit=limit, connector_speed_limit=0.6 * limit)
     interior, give_way = add_junction(
         net, "x", np.zeros(2),
@@ -130,7 +131,7 @@ def hard_layout(rng: np.random.Generator) -> Layout:
     ring_radius = float(rng.uniform(18.0, 30.0))
     entry_radius = float(rng.uniform(10.0, 15.0))
     arm = lambda: float(rng.uniform(45.0, 80.0))  # noqa: E731
-    net = RoadNetwork()
+    net = LookupNetwork()
     t_east, ring_west = float(rng.uniform(25.0, 45.0)), float(rng.uniform(25.0, 45.0))
     interior, give_way = add_junction(
         net, "t", np.zeros(2),

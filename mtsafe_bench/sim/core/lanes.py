@@ -135,3 +135,12 @@ def near_lane(rows: np.ndarray, lane: int, x: float, y: float) -> bool:
 @njit(cache=True)
 def on_lane(rows: np.ndarray, lane: int, s: float, d: float, margin: float) -> bool:
     return abs(d) <= rows[lane, WIDTH] / 2 + margin and -VEHICLE_LENGTH <= s < rows[lane, LENGTH] + VEHICLE_LENGTH
+
+
+@njit(cache=True)
+def distances_with_heading(rows: np.ndarray, x: float, y: float, heading: float) -> np.ndarray:
+    """`distance_with_heading` of the point to every lane of the table, in the table's order."""
+    out = np.empty(rows.shape[0])
+    for lane in range(rows.shape[0]):
+        out[lane] = distance_with_heading(rows, lane, x, y, heading)
+    return out
