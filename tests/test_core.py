@@ -372,3 +372,32 @@ def test_holding_the_vehicles_in_arrays_across_substeps_changes_no_bit(task, mon
     with monkeypatch.context() as patch:
         patch.setattr(SpatialRoad, "hold", lambda self: None)
         assert episodes() == held
+    with monkeypatch.context() as patch:  # and kept from step to step, against gathering them at every step
+        release = SpatialRoad.release
+        patch.setattr(SpatialRoad, "release", lambda self: release(self) or self._scatter())
+        assert episodes() == held
+
+
+def test_arrays_kept_between_steps_are_gathered_again_after_an_object_is_written(monkeypatch):
+    """The arrays of one step serve the next (gathered again only where cars came or went), unless a
+    vehicle's attribute is set in between: a car stopped by hand stays stopped."""
+    from mtsafe_bench.sim.traffic_arrays import TrafficArrays
+
+    env = gym.make("mtsafe_bench/EasyMean-v0").unwrapped
+    env.reset(seed=0)
+    driver = RuleBasedDriver()
+    gathered = []
+    gather = TrafficArrays.gather.__func__
+    counting = classmethod(lambda cls, *args: gathered.append(1) or gather(cls, *args))
+    monkeypatch.setattr(TrafficArrays, "gather", counting)
+    for _ in range(10):
+        env.step(driver.act(env))
+    assert 1 <= len(gathered) < 10
+    road = env.road
+    while not road._held.holds(road.vehicles, road.objects):  # a step whose arrays the next one would use
+        env.step(driver.act(env))
+    car = next(v for v in road.vehicles if v is not env.vehicle)
+    assert car.speed > 5.0
+    car.speed, before = 0.0, len(gathered)
+    env.step(driver.act(env))
+    assert len(gathered) == before + 1 and car.speed < 1.0

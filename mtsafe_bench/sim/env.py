@@ -183,9 +183,7 @@ class SafeDrivingEnv(AbstractEnv):
         kept = []
         for v in self.road.vehicles:
             if v is not self.vehicle:
-                if v.crashed:
-                    v.crash_time += dt
-                v.stopped_time = v.stopped_time + dt if v.speed < 0.1 else 0.0
+                v.count_idle(dt)
                 lane = v.lane
                 at_end = not self.road.network.graph.get(v.lane_index[1]) and (
                     lane.local_coordinates(v.position)[0] > lane.length - 2 * v.LENGTH)

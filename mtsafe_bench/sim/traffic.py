@@ -85,6 +85,26 @@ class LocalLaneLookup:
             self.history.appendleft(self.create_from(self))
 
 
+# attributes of a vehicle that `TrafficArrays.gather` does not read, or that arrays in use read anew
+# at every step (the action and speed range, which highway-env's action type sets on the ego at
+# each step): setting them leaves a road's held arrays valid
+UNTRACKED = frozenset({"action", "MIN_SPEED", "MAX_SPEED", "crash_time", "stopped_time", "color", "is_yielding",
+                       "yield_timer", "history", "log", "_route_rows_key", "_route_rows"})
+
+
+class TrackedWrites:
+    """Mixin: setting any other attribute of the vehicle marks its road's held arrays stale, so the
+    next step gathers them from the objects again (`SpatialRoad._traffic_arrays`). Writes into an
+    attribute's array in place (`vehicle.position[0] = x`) are not seen: assign a new array."""
+
+    def __setattr__(self, name: str, value) -> None:
+        object.__setattr__(self, name, value)
+        if name not in UNTRACKED:
+            road = self.__dict__.get("road")
+            if road is not None:
+                road._stale = True
+
+
 class ForwardOnly:
     """Mixin: brake at most to a standstill. highway-env lets IDM cars reverse in jams (their
     MIN_SPEED is -40 m/s) and lets the continuous-action ego reverse; reversing cars drift across
@@ -98,7 +118,7 @@ class ForwardOnly:
         super().step(dt)
 
 
-class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
+class TrafficVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, IDMVehicle):
     """An IDM/MOBIL vehicle whose behaviour parameters belong to the instance."""
 
     def __init__(self, *args, params: TrafficParams | None = None, **kwargs) -> None:
@@ -106,6 +126,14 @@ class TrafficVehicle(ForwardOnly, LocalLaneLookup, IDMVehicle):
         self.apply_params(params or TrafficParams())
         self.crash_time = 0.0
         self.stopped_time = 0.0
+
+    def count_idle(self, dt: float) -> None:
+        """Advance the towing clocks (seconds crashed, seconds stopped) by one action's `dt`: the
+        env's bookkeeping, which the arrays never read, so written past `TrackedWrites`' Python call."""
+        attributes = self.__dict__
+        if self.crashed:
+            attributes["crash_time"] = self.crash_time + dt
+        attributes["stopped_time"] = self.stopped_time + dt if self.speed < 0.1 else 0.0
 
     def apply_params(self, p: TrafficParams) -> None:
         self.COMFORT_ACC_MAX = p.comfort_acc_max
@@ -189,7 +217,7 @@ def route_predictions(arrays: RoadArrays, vehicles: list, times: np.ndarray) -> 
                    state.reshape(-1, 4), np.asarray(times, dtype=np.float64))
 
 
-class EgoVehicle(ForwardOnly, LocalLaneLookup, Vehicle):
+class EgoVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, Vehicle):
     """The controlled car: highway-env's kinematic bicycle, with a cheap straight-line prediction.
 
     highway-env's default prediction deep-copies the vehicle for every right-of-way check.
@@ -212,6 +240,8 @@ class SpatialRoad(Road):
     _positions: np.ndarray = np.zeros((0, 2))
     _holding: bool = False  # keep the vehicles in `_held` across substeps (`hold`, `release`)
     _held: TrafficArrays | None = None
+    _ahead: bool = False  # the held arrays are newer than the objects (a kernel ran since the last write-back)
+    _stale: bool = False  # an object was written since the held arrays were (`TrackedWrites`)
 
     def _entities(self) -> list:
         return self.vehicles + self.objects
@@ -274,9 +304,10 @@ class SpatialRoad(Road):
         self._holding = True
 
     def release(self) -> None:
-        """Write the held arrays back into the vehicle objects and stop holding."""
+        """Write the held arrays back into the vehicle objects and stop holding. The arrays are kept:
+        the next step starts from them unless an object was written in between (`_traffic_arrays`)."""
         self._holding = False
-        self._scatter()
+        self._write_back()
 
     def _scatter(self) -> None:
         """Write the held arrays back into the objects and drop them (the next substep gathers)."""
@@ -284,25 +315,38 @@ class SpatialRoad(Road):
         self._held = None
 
     def _write_back(self) -> None:
-        """Write the held arrays, if any, back into the objects (their positions cache then stale)."""
-        if self._held is not None:
+        """Write the held arrays back into the objects where they are newer (the positions cache is
+        then stale). The road's own writes leave `_stale` as they found it."""
+        if self._held is not None and self._ahead:
+            stale = self._stale
             self._held.scatter(RoadArrays.of(self.network), TrafficVehicle)
-            self._cache_key = None
+            self._cache_key, self._ahead, self._stale = None, False, stale
 
     def _traffic_arrays(self, arrays: RoadArrays) -> TrafficArrays:
-        """The held arrays, gathered from the objects where none are held (or the entities changed)."""
+        """The held arrays, about to be changed by a kernel. Arrays that were written back are used
+        again while the objects still equal them: no object written since (`TrackedWrites`: a
+        vehicle's attribute set, a car added or towed away), apart from what is read anew
+        (`TrafficArrays.read_step_inputs`). Otherwise they are gathered from the objects, as they
+        are when the entities change within a step."""
         held = self._held
+        if held is not None and not self._ahead:
+            if self._stale or not held.holds(self.vehicles, self.objects):
+                held = self._held = None
+            else:
+                held.read_step_inputs()
         if held is None or not held.describes(self.vehicles, self.objects):
             self._scatter()
             self._refresh_members()
             held = self._held = TrafficArrays.gather(self.vehicles, self.objects, TrafficVehicle, arrays,
                                                      self._searchable)
+            self._stale = False
+        self._ahead = True
         return held
 
     def _done(self) -> None:
         """After a substep's act or step: write the objects back unless asked to hold them."""
         if not self._holding:
-            self._scatter()
+            self._write_back()
 
     def act(self) -> None:
         """`Road.act`: each traffic vehicle's road following in Python, in the vehicles' order (it may
@@ -459,9 +503,11 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         """`_enforce_road_rules` on the vehicle objects: held arrays are written back first and held
         on, with the target speeds it sets read back."""
         self._write_back()
+        stale = self._stale
         self._enforce_road_rules()
         if self._held is not None:
-            self._held.read_target_speeds()
+            self._held.read_target_speeds()  # the only attribute it writes that the arrays read
+            self._stale = stale
 
     def _enforce_road_rules(self) -> None:
         """highway-env's rule, evaluated only for pairs that can meet within the horizon."""

@@ -10,6 +10,7 @@ the objects and scattered it back, which cost more than the kernels.
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,8 @@ from mtsafe_bench.sim.core.substep import (
     STATE_HEADING,
     STATE_IMPACT_X,
     STATE_IMPACT_Y,
+    STATE_MAX_SPEED,
+    STATE_MIN_SPEED,
     STATE_SPEED,
     STATE_STEERING,
     STATE_X,
@@ -98,15 +101,39 @@ class TrafficArrays:
         )
 
     def describes(self, vehicles: list, objects: list) -> bool:
-        """Whether these are still the road's entities (cheap: their counts)."""
+        """Whether these are still the road's entities within a step (cheap: their counts)."""
         return len(vehicles) == len(self.vehicles) and len(objects) == len(self.objects)
+
+    def holds(self, vehicles: list, objects: list) -> bool:
+        """Whether these are the very entities of the arrays, in their order (the arrays keep them
+        alive, so no new one can take an old one's identity)."""
+        return (self.describes(vehicles, objects) and all(map(operator.is_, vehicles, self.vehicles))
+                and all(map(operator.is_, objects, self.objects)))
+
+    def read_step_inputs(self) -> None:
+        """Re-read what may change between steps without marking the arrays stale: every vehicle's
+        action and speed range (highway-env's action type sets the ego's at each step) and the
+        objects' bodies (highway-env's classes, whose writes nobody tracks)."""
+        inputs = [(v.action["acceleration"], v.action["steering"], v.MIN_SPEED, v.MAX_SPEED) for v in self.vehicles]
+        inputs = np.array(inputs, dtype=np.float64).reshape(-1, 4)
+        self.state[:, STATE_ACCELERATION], self.state[:, STATE_STEERING] = inputs[:, 0], inputs[:, 1]
+        self.state[:, STATE_MIN_SPEED], self.state[:, STATE_MAX_SPEED] = inputs[:, 2], inputs[:, 3]
+        if self.objects:
+            n = len(self.vehicles)
+            body = np.array([[o.position[0], o.position[1], o.heading, o.speed, o.LENGTH, o.WIDTH]
+                             for o in self.objects], dtype=np.float64)
+            self.body[n:] = body
+            self.points[n:], self.headings[n:], self.speeds[n:] = body[:, :2], body[:, 2], body[:, 3]
 
     def follow_road(self, i: int, n: int, arrays: RoadArrays) -> None:
         """Vehicle i's (traffic vehicle n's) `follow_road`, on its object brought up to date first."""
         vehicle = self.vehicles[i]
         vehicle.position[0], vehicle.position[1] = self.state[i, STATE_X], self.state[i, STATE_Y]
+        road = vehicle.road
+        stale = road._stale  # this road's own write, read back below
         vehicle.target_lane_index = arrays.table.keys[self.targets[i]]
         vehicle.follow_road()
+        road._stale = stale
         self.targets[i] = arrays.table.index[vehicle.target_lane_index]
         self.route_lanes[n] = route_lane(vehicle)
 
@@ -122,15 +149,18 @@ class TrafficArrays:
         keys, lanes = arrays.table.keys, arrays.lanes
         for vehicle, row, lane, target, timer in zip(self.vehicles, self.state.tolist(), self.lanes.tolist(),
                                                      self.targets.tolist(), self.timers.tolist(), strict=True):
+            # into the instance dictionary: these writes make the objects equal to the arrays, which
+            # `traffic.TrackedWrites` would take for a change (and it costs a Python call each)
+            attributes = vehicle.__dict__
             vehicle.position[0], vehicle.position[1] = row[STATE_X], row[STATE_Y]
-            vehicle.heading, vehicle.speed = row[STATE_HEADING], row[STATE_SPEED]
+            attributes["heading"], attributes["speed"] = row[STATE_HEADING], row[STATE_SPEED]
             vehicle.action["acceleration"], vehicle.action["steering"] = row[STATE_ACCELERATION], row[STATE_STEERING]
-            vehicle.crashed = row[STATE_CRASHED] != 0.0
+            attributes["crashed"] = row[STATE_CRASHED] != 0.0
             impact = row[STATE_HAS_IMPACT] != 0.0
-            vehicle.impact = np.array([row[STATE_IMPACT_X], row[STATE_IMPACT_Y]]) if impact else None
-            vehicle.lane_index, vehicle.lane = keys[lane], lanes[lane]
+            attributes["impact"] = np.array([row[STATE_IMPACT_X], row[STATE_IMPACT_Y]]) if impact else None
+            attributes["lane_index"], attributes["lane"] = keys[lane], lanes[lane]
             if type(vehicle) is traffic_class:
-                vehicle.target_lane_index, vehicle.timer = keys[target], timer
+                attributes["target_lane_index"], attributes["timer"] = keys[target], timer
 
 
 def route_lane(vehicle) -> int:
