@@ -85,11 +85,10 @@ class LocalLaneLookup:
             self.history.appendleft(self.create_from(self))
 
 
-# attributes of a vehicle that `TrafficArrays.gather` does not read, or that arrays in use read anew
-# at every step (the action and speed range, which highway-env's action type sets on the ego at
-# each step): setting them leaves a road's held arrays valid
-UNTRACKED = frozenset({"action", "MIN_SPEED", "MAX_SPEED", "crash_time", "stopped_time", "color", "is_yielding",
-                       "yield_timer", "history", "log", "_route_rows_key", "_route_rows"})
+# attributes of a vehicle that `TrafficArrays.gather` does not read: setting them leaves a road's
+# held arrays valid
+UNTRACKED = frozenset({"crash_time", "stopped_time", "color", "is_yielding", "yield_timer", "history", "log",
+                       "_route_rows_key", "_route_rows"})
 
 
 class TrackedWrites:
@@ -97,9 +96,11 @@ class TrackedWrites:
     next step gathers them from the objects again (`SpatialRoad._traffic_arrays`). Writes into an
     attribute's array in place (`vehicle.position[0] = x`) are not seen: assign a new array."""
 
+    untracked: frozenset = UNTRACKED
+
     def __setattr__(self, name: str, value) -> None:
         object.__setattr__(self, name, value)
-        if name not in UNTRACKED:
+        if name not in self.untracked:
             road = self.__dict__.get("road")
             if road is not None:
                 road._stale = True
@@ -219,9 +220,13 @@ def route_predictions(arrays: RoadArrays, vehicles: list, times: np.ndarray) -> 
 
 class EgoVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, Vehicle):
     """The controlled car: highway-env's kinematic bicycle, with a cheap straight-line prediction.
+    Its action and speed range, which highway-env's action type sets at every step, are read anew
+    by arrays in use (`TrafficArrays.read_step_inputs`) instead of marking them stale.
 
     highway-env's default prediction deep-copies the vehicle for every right-of-way check.
     """
+
+    untracked = UNTRACKED | {"action", "MIN_SPEED", "MAX_SPEED"}
 
     def predict_trajectory_constant_speed(self, times: np.ndarray) -> tuple[list[np.ndarray], list[float]]:
         velocity = self.velocity

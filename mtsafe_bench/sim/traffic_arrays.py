@@ -49,6 +49,7 @@ class TrafficArrays:
     targets: np.ndarray  # (vehicles,) int64, -1 for vehicles without a target lane (the ego)
     timers: np.ndarray  # (vehicles,)
     traffic: np.ndarray  # int64 indices of the traffic vehicles
+    others: list  # indices of the other vehicles (the ego)
     lane_changing: np.ndarray  # (traffic,) bool: enable_lane_change
     action_params: np.ndarray  # (traffic, sim.core.substep.PARAMETERS)
     mobil_params: np.ndarray  # (traffic, sim.core.mobil.PARAMETERS)
@@ -83,6 +84,7 @@ class TrafficArrays:
             timers=np.array([v.timer if t else 0.0 for v, t in zip(vehicles, is_traffic, strict=True)],
                             dtype=np.float64),
             traffic=np.array(traffic, dtype=np.int64),
+            others=[i for i in range(len(vehicles)) if not is_traffic[i]],
             lane_changing=np.array([v.enable_lane_change for v in cars], dtype=bool),
             action_params=np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
                                      v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
@@ -111,13 +113,16 @@ class TrafficArrays:
                 and all(map(operator.is_, objects, self.objects)))
 
     def read_step_inputs(self) -> None:
-        """Re-read what may change between steps without marking the arrays stale: every vehicle's
-        action and speed range (highway-env's action type sets the ego's at each step) and the
-        objects' bodies (highway-env's classes, whose writes nobody tracks)."""
-        inputs = [(v.action["acceleration"], v.action["steering"], v.MIN_SPEED, v.MAX_SPEED) for v in self.vehicles]
-        inputs = np.array(inputs, dtype=np.float64).reshape(-1, 4)
-        self.state[:, STATE_ACCELERATION], self.state[:, STATE_STEERING] = inputs[:, 0], inputs[:, 1]
-        self.state[:, STATE_MIN_SPEED], self.state[:, STATE_MAX_SPEED] = inputs[:, 2], inputs[:, 3]
+        """Re-read what may change between steps without marking the arrays stale: the action and
+        speed range of every vehicle that is not traffic (highway-env's action type sets the ego's at
+        each step; the traffic's actions are the kernels' output) and the objects' bodies
+        (highway-env's classes, whose writes nobody tracks)."""
+        state = self.state
+        for i in self.others:
+            vehicle = self.vehicles[i]
+            state[i, STATE_ACCELERATION] = vehicle.action["acceleration"]
+            state[i, STATE_STEERING] = vehicle.action["steering"]
+            state[i, STATE_MIN_SPEED], state[i, STATE_MAX_SPEED] = vehicle.MIN_SPEED, vehicle.MAX_SPEED
         if self.objects:
             n = len(self.vehicles)
             body = np.array([[o.position[0], o.position[1], o.heading, o.speed, o.LENGTH, o.WIDTH]
