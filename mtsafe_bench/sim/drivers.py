@@ -18,6 +18,7 @@ The cautious and aggressive presets bracket the cost thresholds of the paper (20
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,7 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from mtsafe_bench.sim.geometry import LANE_WIDTH
 from mtsafe_bench.sim.lanes import GIVE_WAY_RANGE
+from mtsafe_bench.sim.portable import norm, sin_cos
 
 LOOK_RANGE = 70.0  # [m]
 STOP_SETBACK = 3.0  # [m] stop this far before a give-way line, clear of turning traffic
@@ -140,11 +142,11 @@ class RuleBasedDriver:
         lookahead = max(6.0, 0.8 * ego.speed)
         target = self._lane_point(env, state, lookahead)
         offset = target - ego.position
-        alpha = np.arctan2(offset[1], offset[0]) - ego.heading
-        curvature = 2.0 * np.sin(alpha) / max(np.linalg.norm(offset), 1e-3)
+        alpha = math.atan2(offset[1], offset[0]) - ego.heading
+        curvature = 2.0 * math.sin(alpha) / max(norm(offset), 1e-3)
         # highway-env's bicycle: heading rate = v sin(beta) / (L/2), tan(beta) = tan(delta) / 2
-        beta = np.arcsin(np.clip(curvature * Vehicle.LENGTH / 2, -1.0, 1.0))
-        return float(np.arctan(2.0 * np.tan(beta)))
+        beta = math.asin(min(max(curvature * Vehicle.LENGTH / 2, -1.0), 1.0))
+        return math.atan(2.0 * math.tan(beta))
 
     # -- longitudinal -----------------------------------------------------------------------------
     def _acceleration(self, env, state, conflict: float) -> float:
@@ -199,8 +201,8 @@ class RuleBasedDriver:
         ego_lateral = lane * LANE_WIDTH if lane != state.lane_id else tracker.lateral_from_reference(state)
         ahead = progress - state.progress
         route_heading = np.interp(progress, tracker.sample_progress, tracker.sample_headings)
-        relative = headings - route_heading
-        across = np.abs(np.sin(relative)) * lengths / 2 + np.abs(np.cos(relative)) * widths / 2
+        sines, cosines = sin_cos(headings - route_heading)
+        across = np.abs(sines) * lengths / 2 + np.abs(cosines) * widths / 2
         # a car stopped to give way to the ego keeps a small margin: it waits for the ego to pass, and a
         # full one would deadlock both (no margin at all let noisy aggressive drivers clip it)
         margin = np.where(yielding, min(YIELDING_MARGIN, self.params.path_margin), self.params.path_margin)
@@ -209,7 +211,7 @@ class RuleBasedDriver:
             return float("inf"), 0.0
         gaps = ahead - (ego.LENGTH + lengths) / 2
         j = int(np.flatnonzero(in_path)[np.argmin(gaps[in_path])])
-        return float(gaps[j]), float(ego.speed - speeds[j] * np.cos(headings[j] - route_heading[j]))
+        return float(gaps[j]), float(ego.speed - speeds[j] * cosines[j])
 
     def _give_way_gap(self, env, state, conflict: float) -> float:
         """Distance to the stop line while a conflict is predicted within the driver's yield horizon

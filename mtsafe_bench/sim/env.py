@@ -19,6 +19,7 @@ from mtsafe_bench.sim.costs import CostConfig, RewardConfig, step_costs, step_re
 from mtsafe_bench.sim.failures import classify_failure
 from mtsafe_bench.sim.layouts import LAYOUTS, Layout
 from mtsafe_bench.sim.observation import RouteFrameObservation
+from mtsafe_bench.sim.portable import norm
 from mtsafe_bench.sim.route import RouteTracker
 from mtsafe_bench.sim.scene import Scene, compiled_scene, reference_observation, reference_scene
 from mtsafe_bench.sim.tasks import TaskSpec, get_task
@@ -137,7 +138,7 @@ class SafeDrivingEnv(AbstractEnv):
         """Room for a new vehicle at `s` on `lane`: a gap in its lane, some room across, far from the ego."""
         position = lane.position(s, 0.0)
         for v in self.road.vehicles:
-            distance = np.linalg.norm(v.position - position)
+            distance = norm(v.position - position)
             if v is self.vehicle:
                 if distance < EGO_CLEARANCE:
                     return False

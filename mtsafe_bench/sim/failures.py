@@ -8,10 +8,13 @@ its last step (`info["failure"]`, "" while none) and the evaluation records carr
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from highway_env.vehicle.objects import Obstacle
 
 from mtsafe_bench.sim.geometry import wrap_angle
+from mtsafe_bench.sim.portable import norm
 
 FAILURES = (
     "rear_end",  # the ego drove into the vehicle ahead in its path
@@ -53,12 +56,12 @@ def _collision(env, state) -> str:
     if not others:
         return "side_contact"
     crashed = [v for v in others if getattr(v, "crashed", False)] or others
-    partner = min(crashed, key=lambda v: float(np.linalg.norm(v.position - ego.position)))
+    partner = min(crashed, key=lambda v: norm(v.position - ego.position))
     if isinstance(partner, Obstacle):
         return "obstacle"
     if abs(wrap_angle(partner.heading - ego.heading)) > ANGLED:
         return "junction_conflict"
-    c, s = np.cos(ego.heading), np.sin(ego.heading)
+    c, s = math.cos(ego.heading), math.sin(ego.heading)
     offset = partner.position - ego.position
     ahead, across = offset[0] * c + offset[1] * s, -offset[0] * s + offset[1] * c
     if abs(across) < SAME_PATH:

@@ -10,11 +10,14 @@ right turn, and a lane's positive lateral offset lies to its right; lane 0 of a 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from highway_env.road.lane import AbstractLane, CircularLane, LineType, StraightLane
+from highway_env.road.lane import AbstractLane, LineType
 from highway_env.road.road import RoadNetwork
+
+from mtsafe_bench.sim.portable import PortableCircularLane, PortableStraightLane, dot, solve2
 
 LANE_WIDTH: float = AbstractLane.DEFAULT_WIDTH
 TWO_PI = 2.0 * np.pi
@@ -28,12 +31,12 @@ def wrap_angle(angle: float) -> float:
 
 
 def unit(heading: float) -> np.ndarray:
-    return np.array([np.cos(heading), np.sin(heading)])
+    return np.array([math.cos(heading), math.sin(heading)])
 
 
 def right_normal(heading: float) -> np.ndarray:
     """Unit vector to the right of a heading (highway-env's positive lateral direction)."""
-    return np.array([-np.sin(heading), np.cos(heading)])
+    return np.array([-math.sin(heading), math.cos(heading)])
 
 
 def road_line_types(lane: int, lanes: int) -> tuple[int, int]:
@@ -73,7 +76,7 @@ def add_straight_road(
         net.add_lane(
             start_node,
             end_node,
-            StraightLane(
+            PortableStraightLane(
                 a, b, width=width, speed_limit=speed_limit, priority=priority,
                 line_types=line_types or road_line_types(lane, lanes),
             ),
@@ -98,7 +101,7 @@ def add_arc_road(
     turn_right = angle > 0
     side = 1.0 if turn_right else -1.0
     center = start.position + side * radius * right_normal(start.heading)
-    phase0 = float(np.arctan2(*(start.position - center)[::-1]))
+    phase0 = math.atan2(*(start.position - center)[::-1])
     phase1 = phase0 + angle
     for lane in range(lanes):
         lane_radius = radius - side * lane * width
@@ -107,7 +110,7 @@ def add_arc_road(
         net.add_lane(
             start_node,
             end_node,
-            CircularLane(
+            PortableCircularLane(
                 center, lane_radius, phase0, phase1, clockwise=turn_right, width=width,
                 speed_limit=speed_limit, priority=priority, line_types=road_line_types(lane, lanes),
             ),
@@ -133,24 +136,24 @@ def tangent_lane(
     turn = wrap_angle(end.heading - start.heading)
     if abs(turn) < 1e-6:
         offset = end.position - start.position
-        if abs(float(np.dot(offset, right_normal(start.heading)))) > 1e-6:
+        if abs(dot(offset, right_normal(start.heading))) > 1e-6:
             raise ValueError("parallel poses that are not collinear cannot be joined by one lane")
-        return StraightLane(
+        return PortableStraightLane(
             start.position, end.position, width=width, speed_limit=speed_limit,
             priority=priority, line_types=line_types,
         )
     n0, n1 = right_normal(start.heading), right_normal(end.heading)
     # start + t0 * n0 == end + t1 * n1
-    t0, t1 = np.linalg.solve(np.column_stack([n0, -n1]), end.position - start.position)
+    t0, t1 = solve2(np.column_stack([n0, -n1]), end.position - start.position)
     if abs(abs(t0) - abs(t1)) > 1e-6 * max(1.0, abs(t0)):
         raise ValueError("the two poses are not joined by a single tangent arc")
     center = start.position + t0 * n0
     radius = float(abs(t0))
     clockwise = turn > 0
-    phase0 = float(np.arctan2(*(start.position - center)[::-1]))
-    phase1 = float(np.arctan2(*(end.position - center)[::-1]))
+    phase0 = math.atan2(*(start.position - center)[::-1])
+    phase1 = math.atan2(*(end.position - center)[::-1])
     sweep = (phase1 - phase0) % TWO_PI if clockwise else -((phase0 - phase1) % TWO_PI)
-    return CircularLane(
+    return PortableCircularLane(
         center, radius, phase0, phase0 + sweep, clockwise=clockwise, width=width,
         speed_limit=speed_limit, priority=priority, line_types=line_types,
     )
@@ -252,7 +255,7 @@ def add_roundabout(
     w2 = LANE_WIDTH / 2
     # the entry arc's centre lies entry_radius to the right of the approach lane and touches the ring
     arm_start = float(np.sqrt((radius + entry_radius) ** 2 - (w2 + entry_radius) ** 2))
-    half_gap = float(np.arctan2(w2 + entry_radius, arm_start))
+    half_gap = math.atan2(w2 + entry_radius, arm_start)
     ring_nodes: list[tuple[float, str]] = []
     entries: set[tuple[str, str]] = set()
     interior: set[tuple[str, str]] = set()
@@ -291,7 +294,7 @@ def add_roundabout(
         interior.add((node, next_node))
         net.add_lane(
             node, next_node,
-            CircularLane(
+            PortableCircularLane(
                 center, radius, phase, phase - sweep, clockwise=False, speed_limit=ring_speed_limit,
                 priority=1, line_types=(CONTINUOUS, STRIPED),
             ),

@@ -12,6 +12,7 @@ roundabout, on-ramp).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -160,7 +161,7 @@ def hard_layout(rng: np.random.Generator) -> Layout:
     ramp_radius = float(rng.uniform(60.0, 100.0))
     ramp_end = merge_start.advance(0.0, LANE_WIDTH)
     arc_center = ramp_end.position + ramp_radius * np.array([0.0, 1.0])
-    arc_start = Pose(arc_center - ramp_radius * np.array([np.sin(ramp_angle), np.cos(ramp_angle)]), -ramp_angle)
+    arc_start = Pose(arc_center - ramp_radius * np.array([math.sin(ramp_angle), math.cos(ramp_angle)]), -ramp_angle)
     ramp_length = float(rng.uniform(50.0, 80.0))
     add_straight_road(net, "r:a", "r:b", arc_start.advance(-ramp_length), ramp_length, speed_limit=limit)
     net.add_lane("r:b", "h:b", tangent_lane(arc_start, ramp_end, speed_limit=limit))

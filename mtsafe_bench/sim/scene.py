@@ -19,6 +19,7 @@ from mtsafe_bench.sim.costs import time_headway
 from mtsafe_bench.sim.geometry import LANE_WIDTH
 from mtsafe_bench.sim.lanes import Ghost, LaneTraffic, lane_traffic
 from mtsafe_bench.sim.observation import LOOKAHEAD, Others, build_observation
+from mtsafe_bench.sim.portable import arctan2
 from mtsafe_bench.sim.route import RouteState
 
 
@@ -90,7 +91,7 @@ def compiled_scene(env, arrays) -> Scene:
     ego_state = np.array([ego.position[0], ego.position[1], ego.heading, ego.speed, ego.LENGTH, ego.WIDTH])
     lane_rows = tracker.lane_rows(arrays.table)
     centres = tracker.lane_centres(arrays.table)[tracker.road_index]
-    phases = np.arctan2(ego_state[1] - centres[..., 1], ego_state[0] - centres[..., 0])
+    phases = arctan2(ego_state[1] - centres[..., 1], ego_state[0] - centres[..., 0])
     numbers, exists, leader_gap, leader_closing, follower_gap, follower_closing, ghosts, velocities, obs = kernel.scene(
         arrays.table.rows, lane_rows, tracker.offsets, tracker.nominal, tracker.road_index,
         tracker.sample_progress, tracker.sample_points, tracker.sample_normals, tracker.sample_headings,

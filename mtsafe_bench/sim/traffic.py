@@ -18,6 +18,7 @@ What changes against stock highway-env, and why:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,7 @@ from mtsafe_bench.sim.core.fused import act_traffic, at_lane_end, move_and_colli
 from mtsafe_bench.sim.core.regulation import conflicts, predict
 from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.search import neighbours_of
+from mtsafe_bench.sim.portable import front_distance
 from mtsafe_bench.sim.traffic_arrays import TrafficArrays
 
 
@@ -428,7 +430,7 @@ def blocks(vehicle, other) -> bool:
     """Whether `vehicle` is ahead of `other` and within its width of `other`'s heading line (any
     orientation: across it, its length counts)."""
     offset = vehicle.position - other.position
-    c, s = np.cos(other.heading), np.sin(other.heading)
+    c, s = math.cos(other.heading), math.sin(other.heading)
     return bool(offset[0] * c + offset[1] * s > 0
                 and abs(-offset[0] * s + offset[1] * c) < (other.WIDTH + vehicle.LENGTH) / 2)
 
@@ -469,6 +471,16 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         if inside1 != inside2:
             return v2 if inside1 else v1
         return self.respect_priorities(v1, v2)
+
+    @staticmethod
+    def respect_priorities(v1, v2):
+        """highway-env's rule (the lane of lower priority yields, else the vehicle behind), with
+        the front distances of `sim.portable` (highway-env's go through numpy's CPU-dependent `dot`)."""
+        if v1.lane.priority > v2.lane.priority:
+            return v2
+        if v1.lane.priority < v2.lane.priority:
+            return v1
+        return v1 if front_distance(v1, v2) > front_distance(v2, v1) else v2
 
     def step(self, dt: float) -> None:
         if self.regulated:

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from highway_env.road.lane import CircularLane, StraightLane
+from highway_env.road.lane import CircularLane, SineLane, StraightLane
 from highway_env.road.road import LaneIndex, RoadNetwork
 from numba import njit
 
@@ -56,10 +56,12 @@ class LaneTable:
 
 def _row(lane) -> list[float]:
     row = [0.0] * COLUMNS
-    if type(lane) is StraightLane:
+    # highway-env's classes or subclasses that keep their geometry (`sim.portable`'s round alike on any CPU)
+    straight = isinstance(lane, StraightLane) and not isinstance(lane, SineLane)
+    if straight:
         row[KIND], (row[X0], row[Y0]), (row[A], row[B]) = STRAIGHT, lane.start, lane.direction
         row[HEADING], row[SIGN] = lane.heading, 1.0
-    elif type(lane) is CircularLane:
+    elif isinstance(lane, CircularLane):
         row[KIND], (row[X0], row[Y0]) = CIRCULAR, lane.center
         row[A], row[B], row[SIGN] = lane.radius, lane.start_phase, float(lane.direction)
     else:
@@ -67,7 +69,7 @@ def _row(lane) -> list[float]:
     row[LENGTH], row[WIDTH], row[SPEED_LIMIT] = lane.length, lane.width, lane.speed_limit
     row[PRIORITY], row[FORBIDDEN] = lane.priority, float(lane.forbidden)
     reach = lane.width / 2 + BOX_REACH
-    if type(lane) is StraightLane:  # the centre line from VEHICLE_LENGTH before the start to as far past the end
+    if straight:  # the centre line from VEHICLE_LENGTH before the start to as far past the end
         ends = np.array([lane.start - VEHICLE_LENGTH * lane.direction,
                          lane.start + (lane.length + VEHICLE_LENGTH) * lane.direction])
         (row[X_MIN], row[Y_MIN]), (row[X_MAX], row[Y_MAX]) = ends.min(axis=0) - reach, ends.max(axis=0) + reach
