@@ -233,10 +233,12 @@ def _reproduce_command(args: argparse.Namespace) -> int:
         if not args.tables_only:
             _data_folder()
     if args.dry_run:
-        from mtsafe_bench.eval.results import read_results
-        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs
+        from mtsafe_bench.eval.results import cpu_model, read_results
+        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs, machine_factor
 
-        done = finished_jobs(jobs, args.preset, read_results(root / JOB_LOG))
+        jobs_log = read_results(root / JOB_LOG)
+        done = finished_jobs(jobs, args.preset, jobs_log)
+        factor, timed = machine_factor(jobs_log, cpu_model())
         lengths = episode_lengths(root)
         total = {"train_s": 0.0, "eval_s": 0.0}
         for job in jobs:
@@ -244,14 +246,16 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             if job.label in done:
                 print(f"{job.label:42s} finished{'':37s}for {used}")
                 continue
-            cost = estimate_seconds(job, args.preset, root, lengths)
+            cost = {k: v * factor for k, v in estimate_seconds(job, args.preset, root, lengths).items()}
             total = {k: total[k] + cost[k] for k in total}
             print(f"{job.label:42s} train ~{cost['train_s'] / 60:6.1f} min  evaluate ~{cost['eval_s'] / 60:6.1f} min"
                   f"  for {used}")
         hours = (total["train_s"] + total["eval_s"]) / 3600
+        scaled = (f"; x {factor:.2f}, how the {timed} finished jobs on this CPU ({cpu_model()}) did against their "
+                  "estimates" if timed else f"; no finished job on this CPU ({cpu_model()}) to scale them by yet")
         print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments, {len(done)} finished; the rest "
-              f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers); "
-              f"trained models under {root} are not trained again, finished episodes are skipped")
+              f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers"
+              f"{scaled}); trained models under {root} are not trained again, finished episodes are skipped")
         from mtsafe_bench.repro.reproduce import power_lines
 
         print("\n" + "\n".join(power_lines(root, args.preset)))

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from mtsafe_bench.cli import main
-from mtsafe_bench.eval.results import read_results
+from mtsafe_bench.eval.results import cpu_model, read_results
 from mtsafe_bench.repro.reproduce import (
     TABLE_AGENTS,
     busy_seconds,
@@ -166,6 +166,19 @@ def test_the_estimate_takes_the_episode_lengths_a_run_has_measured(tmp_path):
     assert own == pytest.approx(default * 200 / EPISODE_STEPS)
 
 
+def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
+    from mtsafe_bench.repro.reproduce import machine_factor, machines_line
+
+    log = [{"job": "a", "seconds": 300.0, "estimate_s": 100.0, "machine": "Slow CPU"},
+           {"job": "b", "seconds": 100.0, "estimate_s": 100.0, "machine": "Slow CPU"},
+           {"job": "c", "seconds": 50.0, "estimate_s": 100.0, "machine": "Fast CPU"},
+           {"job": "d", "seconds": 999.0}]  # logged before machines were: counted by neither
+    assert machine_factor(log, "Slow CPU") == (2.0, 2)
+    assert machine_factor(log, "Fast CPU") == (0.5, 1)
+    assert machine_factor(log, "Other CPU") == (1.0, 0)
+    assert machines_line(log) == "Fast CPU (1 job), Slow CPU (2 jobs), an unrecorded CPU (1 job)"
+
+
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
@@ -240,7 +253,10 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     assert main(args) == 0  # resumed: nothing is trained or evaluated again
     assert sizes == {p: p.stat().st_size for p in (tmp_path / "run" / "results").rglob("*.jsonl")}
     assert models == {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("model")}
-    assert len(read_results(tmp_path / "run" / "jobs.jsonl")) == 6  # each job logged once per run
+    jobs_log = read_results(tmp_path / "run" / "jobs.jsonl")
+    assert len(jobs_log) == 6  # each job logged once per run, with the CPU it ran on and its estimate
+    assert all(j["machine"] == cpu_model() and j["estimate_s"] >= 0 for j in jobs_log)
+    assert f"the finished jobs ran on {cpu_model()} (6 jobs)" in (board / "README.md").read_text()
     (board / "README.md").unlink()
     (board / "tables" / "table_of_superseded_results.md").write_text("stale")
     assert main([*args, "--tables-only"]) == 0  # the leaderboard again, from the results alone

@@ -41,6 +41,21 @@ def code_version() -> str:
     return f"{__version__}+{commit}{'.dirty' if dirty else ''}"
 
 
+@functools.cache
+def cpu_model() -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo, else `platform`): training and evaluation times,
+    and torch's rounding, depend on it, so the job log records it."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
 def append_result(path: Path, record: dict[str, Any], key: Sequence[str] | None = None) -> bool:
     """Append one finished episode, durably. After a torn last line (a killed writer) the record
     starts on a fresh line, so the torn one costs only itself.
