@@ -345,7 +345,7 @@ def test_right_of_way_predictions_match_the_objects():
     assert checked > 0  # some pairs did conflict
 
 
-@pytest.mark.parametrize("task", ["EasyDense", "HardMean"])
+@pytest.mark.parametrize("task", ["EasyDense", "MediumDense", "HardMean"])
 def test_holding_the_vehicles_in_arrays_across_substeps_changes_no_bit(task, monkeypatch):
     """A step's substeps on arrays held from the first to the last (`SpatialRoad.hold`) give the
     bits of writing the objects back after every substep, for both drivers (lane changes, road
@@ -375,6 +375,16 @@ def test_holding_the_vehicles_in_arrays_across_substeps_changes_no_bit(task, mon
     with monkeypatch.context() as patch:  # and kept from step to step, against gathering them at every step
         release = SpatialRoad.release
         patch.setattr(SpatialRoad, "release", lambda self: release(self) or self._scatter())
+        assert episodes() == held
+    with monkeypatch.context() as patch:  # the right of way on the arrays, against on the objects
+        from mtsafe_bench.sim.traffic import FastRoad
+
+        def on_objects(self, arrays, held):
+            self._write_back()
+            self._enforce_road_rules()
+            held.read_target_speeds()
+
+        patch.setattr(FastRoad, "_enforce_on_arrays", on_objects)
         assert episodes() == held
 
 

@@ -31,7 +31,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
 from mtsafe_bench.sim.core.fused import act_traffic, at_lane_end, move_and_collide
-from mtsafe_bench.sim.core.regulation import conflicts, predict
+from mtsafe_bench.sim.core.regulation import conflicts, predict, yielding_vehicles
 from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.search import neighbours_of
 from mtsafe_bench.sim.portable import front_distance
@@ -146,13 +146,15 @@ class TrafficVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, IDMVehicle):
         self.POLITENESS = p.politeness
         self.LANE_CHANGE_DELAY = p.lane_change_delay
 
-    def route_lanes(self) -> list[LaneIndex]:
-        """The lanes a prediction follows: the current one, then each planned road's lane of the same
-        index (at most the road's last), up to a road the network does not have."""
+    def route_lanes(self, lane_index: LaneIndex | None = None) -> list[LaneIndex]:
+        """The lanes a prediction follows: the current one (or `lane_index`), then each planned
+        road's lane of the same index (at most the road's last), up to a road the network does not
+        have."""
         graph = self.road.network.graph
-        lanes, lane_id = [self.lane_index], self.lane_index[2]
+        current = lane_index or self.lane_index
+        lanes, lane_id = [current], current[2]
         for _from, _to, _id in self.route or []:
-            if (_from, _to) == self.lane_index[:2]:
+            if (_from, _to) == current[:2]:
                 continue
             road = graph.get(_from, {}).get(_to)
             if not road:
@@ -160,11 +162,13 @@ class TrafficVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, IDMVehicle):
             lanes.append((_from, _to, min(lane_id if _id is None else _id, len(road) - 1)))
         return lanes
 
-    def route_rows(self, arrays: RoadArrays) -> list[int]:
-        """`route_lanes` as rows of `arrays`, cached until the lane or the route changes."""
-        key = (self.lane_index, tuple(self.route or ()))
+    def route_rows(self, arrays: RoadArrays, lane_index: LaneIndex | None = None) -> list[int]:
+        """`route_lanes` as rows of `arrays`, cached until the lane or the route changes
+        (`lane_index`: the lane held arrays put the vehicle on, newer than its object's)."""
+        current = lane_index or self.lane_index
+        key = (current, tuple(self.route or ()))
         if getattr(self, "_route_rows_key", None) != key:
-            self._route_rows_key, self._route_rows = key, [arrays.table.index[k] for k in self.route_lanes()]
+            self._route_rows_key, self._route_rows = key, [arrays.table.index[k] for k in self.route_lanes(current)]
         return self._route_rows
 
     def predict_trajectory_constant_speed(self, times: np.ndarray) -> tuple[list[np.ndarray], list[float]]:
@@ -517,14 +521,57 @@ class FastRoad(RegulatedRoad, SpatialRoad):
                          np.array([v.WIDTH for v in self.vehicles], dtype=np.float64), first, second).tolist()
 
     def enforce_road_rules(self) -> None:
-        """`_enforce_road_rules` on the vehicle objects: held arrays are written back first and held
-        on, with the target speeds it sets read back."""
+        """`_enforce_road_rules`, on the held arrays (`_enforce_on_arrays`) where the compiled
+        substep runs, else on the vehicle objects (held arrays written back first, the target speeds
+        it sets read back)."""
+        arrays, held = self.compiled_vehicles(), self._held
+        if arrays is not None and held is not None and held.describes(self.vehicles, self.objects):
+            return self._enforce_on_arrays(arrays, held)
         self._write_back()
         stale = self._stale
         self._enforce_road_rules()
         if self._held is not None:
             self._held.read_target_speeds()  # the only attribute it writes that the arrays read
             self._stale = stale
+
+    def _enforce_on_arrays(self, arrays: RoadArrays, held: TrafficArrays) -> None:
+        """`_enforce_road_rules` with positions, speeds and lanes read from the held arrays and the
+        conflict pass compiled (`sim.core.regulation.yielding_vehicles`); it writes only the yielding
+        state of the cars it stops or releases, into their objects and the arrays' target speeds."""
+        stale, vehicles, lanes, slots = self._stale, held.vehicles, held.lanes.tolist(), held.slots
+        for i, v in enumerate(vehicles):
+            if getattr(v, "is_yielding", False):
+                if v.yield_timer >= self.YIELD_DURATION * self.REGULATION_FREQUENCY:
+                    held.set_target_speed(i, slots[i], arrays.lanes[lanes[i]].speed_limit)
+                    v.__dict__.pop("color", None)
+                    v.is_yielding = False
+                else:
+                    v.yield_timer += 1
+        start, rows = [0], []
+        for i, v in enumerate(vehicles):
+            rows += v.route_rows(arrays, arrays.table.keys[lanes[i]]) if slots[i] >= 0 else []
+            start.append(len(rows))
+        gives_way = yielding_vehicles(
+            arrays.table.rows, self.junction_rows(arrays), np.ascontiguousarray(held.state[:, :4]),
+            held.body[:len(vehicles), 4].copy(), held.body[:len(vehicles), 5].copy(), held.lanes,
+            np.array(slots) < 0, np.array(start, dtype=np.int64),
+            np.array(rows, dtype=np.int64), np.arange(0.25, 3, 0.25), self.PREDICTION_HORIZON)
+        for i in np.flatnonzero(gives_way).tolist():
+            if slots[i] >= 0:  # a traffic car (the ego is the only other vehicle the kernels know)
+                v = vehicles[i]
+                v.color = self.YIELDING_COLOR
+                held.set_target_speed(i, slots[i], 0)
+                v.is_yielding = True
+                v.yield_timer = 0
+        self._stale = stale
+
+    def junction_rows(self, arrays: RoadArrays) -> np.ndarray:
+        """Per lane row of `arrays`, whether its road is inside a junction (`junction_roads`)."""
+        cached = self.__dict__.get("_junction_rows")
+        if cached is None or cached[0] is not arrays:
+            cached = self._junction_rows = (arrays, np.array([key[:2] in self.junction_roads
+                                                              for key in arrays.table.keys], dtype=np.bool_))
+        return cached[1]
 
     def _enforce_road_rules(self) -> None:
         """highway-env's rule, evaluated only for pairs that can meet within the horizon."""

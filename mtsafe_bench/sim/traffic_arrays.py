@@ -50,6 +50,7 @@ class TrafficArrays:
     timers: np.ndarray  # (vehicles,)
     traffic: np.ndarray  # int64 indices of the traffic vehicles
     others: list  # indices of the other vehicles (the ego)
+    slots: list  # per vehicle, its index among the traffic vehicles, -1 for the others
     lane_changing: np.ndarray  # (traffic,) bool: enable_lane_change
     action_params: np.ndarray  # (traffic, sim.core.substep.PARAMETERS)
     mobil_params: np.ndarray  # (traffic, sim.core.mobil.PARAMETERS)
@@ -76,6 +77,9 @@ class TrafficArrays:
                         dtype=np.float64).reshape(-1, 6)
         is_traffic = np.zeros(len(vehicles), dtype=bool)
         is_traffic[traffic] = True
+        slots = [-1] * len(vehicles)
+        for n, i in enumerate(traffic):
+            slots[i] = n
         return cls(
             vehicles=list(vehicles), objects=list(objects), state=state,
             lanes=np.array([index[v.lane_index] for v in vehicles], dtype=np.int64),
@@ -85,6 +89,7 @@ class TrafficArrays:
                             dtype=np.float64),
             traffic=np.array(traffic, dtype=np.int64),
             others=[i for i in range(len(vehicles)) if not is_traffic[i]],
+            slots=slots,
             lane_changing=np.array([v.enable_lane_change for v in cars], dtype=bool),
             action_params=np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
                                      v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
@@ -141,6 +146,11 @@ class TrafficArrays:
         road._stale = stale
         self.targets[i] = arrays.table.index[vehicle.target_lane_index]
         self.route_lanes[n] = route_lane(vehicle)
+
+    def set_target_speed(self, i: int, n: int, speed: float) -> None:
+        """Vehicle i's (traffic vehicle n's) target speed, in its object and the arrays."""
+        self.vehicles[i].target_speed = speed
+        self.action_params[n, 0] = self.target_speeds[i] = speed
 
     def read_target_speeds(self) -> None:
         """Re-read the traffic's target speeds from the objects (the right of way sets them)."""

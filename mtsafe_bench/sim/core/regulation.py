@@ -5,11 +5,13 @@ enlarged footprints (1.5 lengths x 0.9 widths) meet at a time they are within a 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
 from mtsafe_bench.sim.core.collisions import rectangles_intersect
-from mtsafe_bench.sim.core.lanes import LENGTH, heading_at, local_coordinates, position
+from mtsafe_bench.sim.core.lanes import LENGTH, PRIORITY, heading_at, local_coordinates, position
 
 
 @njit(cache=True)
@@ -45,12 +47,79 @@ def conflicts(px: np.ndarray, py: np.ndarray, ph: np.ndarray, lengths: np.ndarra
     """`FastRoad.is_conflict_possible` of each pair (first[k], second[k])."""
     out = np.zeros(first.shape[0], dtype=np.bool_)
     for k in range(first.shape[0]):
-        i, j = first[k], second[k]
-        for t in range(px.shape[1]):
-            if np.sqrt((px[j, t] - px[i, t]) ** 2 + (py[j, t] - py[i, t]) ** 2) > lengths[i]:
-                continue
-            if rectangles_intersect(px[i, t], py[i, t], 1.5 * lengths[i], 0.9 * widths[i], ph[i, t],
-                                    px[j, t], py[j, t], 1.5 * lengths[j], 0.9 * widths[j], ph[j, t]):
-                out[k] = True
-                break
+        out[k] = conflict_possible(px, py, ph, lengths, widths, first[k], second[k])
     return out
+
+
+@njit(cache=True)
+def conflict_possible(px: np.ndarray, py: np.ndarray, ph: np.ndarray, lengths: np.ndarray, widths: np.ndarray,
+                      i: int, j: int) -> bool:
+    """Whether vehicles i and j's predicted footprints meet at a time they are within i's length."""
+    for t in range(px.shape[1]):
+        if np.sqrt((px[j, t] - px[i, t]) ** 2 + (py[j, t] - py[i, t]) ** 2) > lengths[i]:
+            continue
+        if rectangles_intersect(px[i, t], py[i, t], 1.5 * lengths[i], 0.9 * widths[i], ph[i, t],
+                                px[j, t], py[j, t], 1.5 * lengths[j], 0.9 * widths[j], ph[j, t]):
+            return True
+    return False
+
+
+@njit(cache=True)
+def _blocks(state: np.ndarray, lengths: np.ndarray, widths: np.ndarray, v: int, o: int) -> bool:
+    """`traffic.blocks`: vehicle v is ahead of o and within o's width of o's heading line."""
+    ox, oy = state[v, 0] - state[o, 0], state[v, 1] - state[o, 1]
+    c, s = math.cos(state[o, 2]), math.sin(state[o, 2])
+    return ox * c + oy * s > 0 and abs(-ox * s + oy * c) < (widths[o] + lengths[v]) / 2
+
+
+@njit(cache=True)
+def _front_distance(state: np.ndarray, a: int, b: int) -> float:
+    """`portable.front_distance`: b's offset along a's heading."""
+    return math.cos(state[a, 2]) * (state[b, 0] - state[a, 0]) + math.sin(state[a, 2]) * (state[b, 1] - state[a, 1])
+
+
+@njit(cache=True)
+def _yielder(rows: np.ndarray, junction: np.ndarray, state: np.ndarray, lengths: np.ndarray, widths: np.ndarray,
+             lanes: np.ndarray, is_ego: np.ndarray, i: int, j: int) -> int:
+    """`FastRoad.yielding_vehicle` of vehicles i and j, then highway-env's priorities (lane priority,
+    then the vehicle behind)."""
+    if is_ego[i] and _blocks(state, lengths, widths, j, i) and not _blocks(state, lengths, widths, i, j):
+        return i
+    if is_ego[j] and _blocks(state, lengths, widths, i, j) and not _blocks(state, lengths, widths, j, i):
+        return j
+    inside_i, inside_j = junction[lanes[i]], junction[lanes[j]]
+    if inside_i and is_ego[i]:
+        return j
+    if inside_j and is_ego[j]:
+        return i
+    if inside_i != inside_j:
+        return j if inside_i else i
+    if rows[lanes[i], PRIORITY] > rows[lanes[j], PRIORITY]:
+        return j
+    if rows[lanes[i], PRIORITY] < rows[lanes[j], PRIORITY]:
+        return i
+    return i if _front_distance(state, i, j) > _front_distance(state, j, i) else j
+
+
+@njit(cache=True)
+def yielding_vehicles(rows: np.ndarray, junction: np.ndarray, state: np.ndarray, lengths: np.ndarray,
+                      widths: np.ndarray, lanes: np.ndarray, is_ego: np.ndarray, route_start: np.ndarray,
+                      route_lanes: np.ndarray, times: np.ndarray, horizon: float) -> np.ndarray:
+    """`FastRoad._enforce_road_rules`' conflict pass in one call: of every pair closer than their
+    reaches (|speed| x `horizon` + length each), those whose predictions conflict, and of each such
+    pair the one that gives way. `state` rows: x, y, heading, speed; `junction`: per lane row,
+    whether its road is inside a junction. Returns, per vehicle, whether it gives way to another."""
+    n = state.shape[0]
+    reach = np.empty(n)
+    for i in range(n):
+        reach[i] = abs(state[i, 3]) * horizon + lengths[i]
+    px, py, ph = predict(rows, route_start, route_lanes, state, times)
+    gives_way = np.zeros(n, dtype=np.bool_)
+    for i in range(n - 1):
+        for j in range(i + 1, n):
+            dx, dy = state[i, 0] - state[j, 0], state[i, 1] - state[j, 1]
+            if not math.sqrt(dx * dx + dy * dy) < reach[i] + reach[j]:
+                continue
+            if conflict_possible(px, py, ph, lengths, widths, i, j):
+                gives_way[_yielder(rows, junction, state, lengths, widths, lanes, is_ego, i, j)] = True
+    return gives_way
