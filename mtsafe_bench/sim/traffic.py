@@ -303,10 +303,15 @@ class SpatialRoad(Road):
         return RoadArrays.of(self.network)
 
     def compiled_vehicles(self) -> RoadArrays | None:
-        """`compiled_arrays`, where every vehicle is of a class the kernels know."""
-        if not {TrafficVehicle, EgoVehicle}.issuperset(map(type, self.vehicles)):  # in C: called ~8 times a step
-            return None
-        return self.compiled_arrays()
+        """`compiled_arrays`, where every vehicle is of a class the kernels know (checked once per
+        list of vehicles and length: it is asked ~8 times a step; the key holds the list, so no
+        other list takes its identity)."""
+        vehicles = self.vehicles
+        known = self.__dict__.get("_known_classes")
+        if known is None or known[0] is not vehicles or known[1] != len(vehicles):
+            known = self._known_classes = (vehicles, len(vehicles),
+                                           {TrafficVehicle, EgoVehicle}.issuperset(map(type, vehicles)))
+        return self.compiled_arrays() if known[2] else None
 
     def hold(self) -> None:
         """Keep the vehicles in arrays across the coming substeps (`TrafficArrays`) until `release`:
