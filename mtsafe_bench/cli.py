@@ -226,6 +226,8 @@ def _reproduce_command(args: argparse.Namespace) -> int:
     agents = args.agents.split(",") if args.agents else None
     jobs = plan_jobs(args.preset, experiments, agents, args.seeds)
     _positive(args, "seeds", "workers")
+    if args.hours is not None and not args.hours > 0:
+        raise ValueError(f"--hours must be positive, got {args.hours}")
     root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
     if not args.dry_run:
         root = writable_folder(root, "--out")
@@ -261,7 +263,8 @@ def _reproduce_command(args: argparse.Namespace) -> int:
         print("\n" + "\n".join(power_lines(root, args.preset)))
         return 0
     if not args.tables_only:
-        reproduce(args.preset, root, args.workers, args.backend, args.address, experiments, agents, args.seeds)
+        reproduce(args.preset, root, args.workers, args.backend, args.address, experiments, agents, args.seeds,
+                  hours=args.hours)
     written = build_reproduction(root, Path(args.leaderboard or root / "leaderboard"), args.preset, experiments)
     print(f"{len(written)} tables and figures written under {args.leaderboard or root / 'leaderboard'}")
     return 0
@@ -363,6 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=default_workers(), help="local: parallel jobs")
     p.add_argument("--out", help="run folder (default runs/reproduce-<preset>)")
     p.add_argument("--leaderboard", help="where the tables go (default <out>/leaderboard)")
+    p.add_argument("--hours", type=float, help="local: start only the jobs expected to finish within this many hours "
+                                               "(estimates scaled by this CPU's finished jobs); run again to go on")
     p.set_defaults(func=_reproduce_command)
     p = sub.add_parser("leaderboard", help="build the tables and figures from results files")
     p.add_argument("--results", default="runs/quick/results", help="a results folder or .jsonl file")

@@ -375,3 +375,32 @@ def test_results_of_an_older_generator_get_no_competence_section(tmp_path):
               "arrived": True, "truncated": False, "reward": 1.0, "reward_min": 0.0, "reward_max": 2.0}
     assert competence_lines(tmp_path, "cpu", [record], GENERATOR_VERSION - 4) == []
     assert not any(tmp_path.iterdir())
+
+
+def test_a_time_budget_starts_only_the_jobs_that_fit(monkeypatch, tmp_path):
+    """`reproduce --hours`: a job whose estimate (scaled by the CPU's factor) would end after the
+    deadline is passed over, later ones that fit still start, finished ones always do."""
+    from mtsafe_bench.repro import reproduce as repro
+
+    jobs = [repro.Job("cdcp", (), seed) for seed in range(4)]
+    estimates = {jobs[0].label: 600.0, jobs[1].label: 7200.0, jobs[2].label: 1200.0, jobs[3].label: 9000.0}
+    budget = repro.TimeBudget.start(1.0, estimates, finished={jobs[3].label}, factor=2.0)
+    ran = []
+    monkeypatch.setattr(repro, "run_job", lambda job, preset, root: ran.append(job.label) or {"job": job.label})
+    repro._local(jobs, "smoke", tmp_path, 1, lambda result: None, budget.admits)
+    # 600 s x 2 fits in the hour, 7200 x 2 does not, 1200 x 2 does; the finished one costs nothing
+    assert ran == [jobs[0].label, jobs[2].label, jobs[3].label] and budget.skipped == [jobs[1].label]
+    # the same on two worker processes, each job started when a worker is free
+    budget = repro.TimeBudget.start(1.0, estimates, finished={jobs[3].label}, factor=2.0)
+    monkeypatch.setattr(repro, "run_job", echo_job)
+    results = []
+    repro._local(jobs, "smoke", tmp_path, 2, results.append, budget.admits)
+    assert sorted(r["job"] for r in results) == sorted(ran) and budget.skipped == [jobs[1].label]
+    assert repro.TimeBudget.start(None, estimates, set(), 1.0).admits(jobs[1])
+    with pytest.raises(ValueError, match="--hours must be positive"):
+        repro.TimeBudget.start(0.0, estimates, set(), 1.0)
+
+
+def echo_job(job, preset, root):
+    """A stand-in for `run_job` in worker processes (importable by name)."""
+    return {"job": job.label}

@@ -295,11 +295,14 @@ class _Heartbeat:
 
 def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local", address: str | None = None,
               experiments: Sequence[str] | None = None, agents: Sequence[str] | None = None,
-              seeds: int | None = None, on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict]:
-    """Run every job (skipping finished work), then build the leaderboard of `root`'s results."""
+              seeds: int | None = None, on_done: Callable[[dict[str, Any]], None] | None = None,
+              hours: float | None = None) -> list[dict]:
+    """Run every job (skipping finished work), then build the leaderboard of `root`'s results. With
+    `hours`, start only the jobs expected to finish within that many hours of now (`TimeBudget`):
+    a machine lent for a while then loses no half-done job, and the rest runs next time."""
     from tqdm import tqdm
 
-    from mtsafe_bench.eval.results import append_result, code_version, cpu_model
+    from mtsafe_bench.eval.results import append_result, code_version, cpu_model, read_results
 
     jobs = plan_jobs(preset, experiments, agents, seeds)
     version = code_version()  # of the code the jobs start from
@@ -308,6 +311,9 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
     # time: the dry run scales the rest by how this machine did against the estimates
     lengths = episode_lengths(Path(root))
     estimates = {job.label: sum(estimate_seconds(job, preset, Path(root), lengths).values()) for job in jobs}
+    jobs_log = read_results(Path(root) / JOB_LOG)
+    budget = TimeBudget.start(hours, estimates, finished_jobs(jobs, preset, jobs_log),
+                              machine_factor(jobs_log, cpu_model())[0])
     bar = tqdm(total=len(jobs), desc=f"reproduce {preset}", unit="job")
     done: list[dict] = []
 
@@ -322,13 +328,42 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
             on_done(result)
 
     if backend == "local":
-        _local(jobs, preset, root, workers, finished)
+        _local(jobs, preset, root, workers, finished, budget.admits)
     elif backend == "ray":
+        if hours is not None:
+            raise ValueError("--hours applies to the local backend")
         _ray(jobs, preset, root, address, finished)
     else:
         raise ValueError(f"unknown backend {backend!r}; use local or ray")
     bar.close()
+    if budget.skipped:
+        print(f"{len(budget.skipped)} jobs not started: expected to end after the {hours:g} hours given "
+              f"({', '.join(budget.skipped)}); run again to go on")
     return done
+
+
+@dataclass
+class TimeBudget:
+    """Which jobs may still start: those whose estimate (`estimate_seconds`, scaled by this CPU's
+    `machine_factor`; 0 for a job already finished) ends before the deadline. A job that does not fit
+    is passed over for good (later ones may still fit), and named in `skipped`."""
+
+    deadline: float | None
+    seconds: dict[str, float]
+    skipped: list[str] = field(default_factory=list)
+
+    @classmethod
+    def start(cls, hours: float | None, estimates: dict[str, float], finished: set[str], factor: float) -> TimeBudget:
+        if hours is not None and not hours > 0:
+            raise ValueError(f"--hours must be positive, got {hours}")
+        seconds = {label: 0.0 if label in finished else cost * factor for label, cost in estimates.items()}
+        return cls(None if hours is None else time.time() + hours * 3600, seconds)
+
+    def admits(self, job: Job) -> bool:
+        if self.deadline is None or time.time() + self.seconds.get(job.label, 0.0) <= self.deadline:
+            return True
+        self.skipped.append(job.label)
+        return False
 
 
 def collect_datasets(preset: str, root: Path, workers: int) -> None:
@@ -371,20 +406,38 @@ def data_failures(root: Path, preset: str, generator_version: int) -> dict[str, 
     return {row.task: (int(row.failures), int(row.trajectories)) for row in cards.itertuples()}
 
 
-def _local(jobs: list[Job], preset: str, root: Path, workers: int, finished: Callable[[dict], None]) -> None:
+def _local(jobs: list[Job], preset: str, root: Path, workers: int, finished: Callable[[dict], None],
+           admits: Callable[[Job], bool] = lambda job: True) -> None:
+    """Run the jobs in order on `workers` processes, each started when a worker is free and only if
+    `admits` it then."""
+    waiting = list(jobs)
+
+    def next_job() -> Job | None:
+        while waiting:
+            job = waiting.pop(0)
+            if admits(job):
+                return job
+        return None
+
     if workers <= 1:
-        for job in jobs:
+        while (job := next_job()) is not None:
             finished(run_job(job, preset, str(root)))
         return
-    from concurrent.futures import as_completed
+    from concurrent.futures import FIRST_COMPLETED, wait
 
     from mtsafe_bench.common.parallel import worker_pool
 
     with worker_pool(workers) as pool:  # its workers stop when this process is killed
-        futures = [pool.submit(run_job, job, preset, str(root)) for job in jobs]
+        running = set()
         try:
-            for future in as_completed(futures):
-                finished(future.result())
+            while True:
+                while len(running) < workers and (job := next_job()) is not None:
+                    running.add(pool.submit(run_job, job, preset, str(root)))
+                if not running:
+                    break
+                ready, running = wait(running, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    finished(future.result())
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
