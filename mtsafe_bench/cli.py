@@ -236,7 +236,7 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             _data_folder()
     if args.dry_run:
         from mtsafe_bench.eval.results import cpu_model, read_results
-        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs, machine_factor
+        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs, job_family, machine_factor
 
         jobs_log = read_results(root / JOB_LOG)
         done = finished_jobs(jobs, args.preset, jobs_log)
@@ -248,13 +248,15 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             if job.label in done:
                 print(f"{job.label:42s} finished{'':37s}for {used}")
                 continue
-            cost = {k: v * factor for k, v in estimate_seconds(job, args.preset, root, lengths).items()}
+            own = machine_factor(jobs_log, cpu_model(), job_family(job.label))[0]
+            cost = {k: v * own for k, v in estimate_seconds(job, args.preset, root, lengths).items()}
             total = {k: total[k] + cost[k] for k in total}
             print(f"{job.label:42s} train ~{cost['train_s'] / 60:6.1f} min  evaluate ~{cost['eval_s'] / 60:6.1f} min"
                   f"  for {used}")
         hours = (total["train_s"] + total["eval_s"]) / 3600
-        scaled = (f"; x {factor:.2f}, how the {timed} finished jobs on this CPU ({cpu_model()}) did against their "
-                  "estimates" if timed else f"; no finished job on this CPU ({cpu_model()}) to scale them by yet")
+        scaled = (f"; scaled by how the {timed} finished jobs on this CPU ({cpu_model()}) did against their "
+                  f"estimates, x {factor:.2f} on average, each agent class by its own where it has some" if timed
+                  else f"; no finished job on this CPU ({cpu_model()}) to scale them by yet")
         print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments, {len(done)} finished; the rest "
               f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers"
               f"{scaled}); trained models under {root} are not trained again, finished episodes are skipped")

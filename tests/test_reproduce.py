@@ -169,11 +169,13 @@ def test_the_estimate_takes_the_episode_lengths_a_run_has_measured(tmp_path):
 def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
     from mtsafe_bench.repro.reproduce import machine_factor, machines_line
 
-    log = [{"job": "a", "seconds": 300.0, "estimate_s": 100.0, "machine": "Slow CPU"},
-           {"job": "b", "seconds": 100.0, "estimate_s": 100.0, "machine": "Slow CPU"},
-           {"job": "c", "seconds": 50.0, "estimate_s": 100.0, "machine": "Fast CPU"},
-           {"job": "d", "seconds": 999.0}]  # logged before machines were: counted by neither
+    log = [{"job": "cdcp s0", "seconds": 300.0, "estimate_s": 100.0, "machine": "Slow CPU"},
+           {"job": "mtcpq s0", "seconds": 100.0, "estimate_s": 100.0, "machine": "Slow CPU"},
+           {"job": "cdcp s1", "seconds": 50.0, "estimate_s": 100.0, "machine": "Fast CPU"},
+           {"job": "cdcp s2", "seconds": 999.0}]  # logged before machines were: counted by neither
     assert machine_factor(log, "Slow CPU") == (2.0, 2)
+    assert machine_factor(log, "Slow CPU", "CDCPAgent") == (3.0, 1)  # the class's own jobs where it has some
+    assert machine_factor(log, "Slow CPU", "CMTDDAgent") == (2.0, 2)  # else every job's
     assert machine_factor(log, "Fast CPU") == (0.5, 1)
     assert machine_factor(log, "Other CPU") == (1.0, 0)
     assert machines_line(log) == "Fast CPU (1 job), Slow CPU (2 jobs), an unrecorded CPU (1 job)"
@@ -384,21 +386,22 @@ def test_a_time_budget_starts_only_the_jobs_that_fit(monkeypatch, tmp_path):
 
     jobs = [repro.Job("cdcp", (), seed) for seed in range(4)]
     estimates = {jobs[0].label: 600.0, jobs[1].label: 7200.0, jobs[2].label: 1200.0, jobs[3].label: 9000.0}
-    budget = repro.TimeBudget.start(1.0, estimates, finished={jobs[3].label}, factor=2.0)
+    factors = {job.label: 2.0 for job in jobs}
+    budget = repro.TimeBudget.start(1.0, estimates, finished={jobs[3].label}, factors=factors)
     ran = []
     monkeypatch.setattr(repro, "run_job", lambda job, preset, root: ran.append(job.label) or {"job": job.label})
     repro._local(jobs, "smoke", tmp_path, 1, lambda result: None, budget.admits)
     # 600 s x 2 fits in the hour, 7200 x 2 does not, 1200 x 2 does; the finished one costs nothing
     assert ran == [jobs[0].label, jobs[2].label, jobs[3].label] and budget.skipped == [jobs[1].label]
     # the same on two worker processes, each job started when a worker is free
-    budget = repro.TimeBudget.start(1.0, estimates, finished={jobs[3].label}, factor=2.0)
+    budget = repro.TimeBudget.start(1.0, estimates, finished={jobs[3].label}, factors=factors)
     monkeypatch.setattr(repro, "run_job", echo_job)
     results = []
     repro._local(jobs, "smoke", tmp_path, 2, results.append, budget.admits)
     assert sorted(r["job"] for r in results) == sorted(ran) and budget.skipped == [jobs[1].label]
-    assert repro.TimeBudget.start(None, estimates, set(), 1.0).admits(jobs[1])
+    assert repro.TimeBudget.start(None, estimates, set(), {}).admits(jobs[1])
     with pytest.raises(ValueError, match="--hours must be positive"):
-        repro.TimeBudget.start(0.0, estimates, set(), 1.0)
+        repro.TimeBudget.start(0.0, estimates, set(), {})
 
 
 def echo_job(job, preset, root):

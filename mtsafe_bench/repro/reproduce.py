@@ -224,15 +224,28 @@ EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0115, "CMTDiffAgent": 0.01
 DEFAULT_EVAL_STEP_SECONDS = 0.0013
 
 
-def machine_factor(jobs_log: Sequence[dict[str, Any]], machine: str) -> tuple[float, int]:
+def machine_factor(jobs_log: Sequence[dict[str, Any]], machine: str, family: str | None = None) -> tuple[float, int]:
     """How long the finished jobs on this CPU model took against their estimates (their seconds over
-    their estimated seconds, summed), and how many there were; (1.0, 0) when none logged both. The
-    step times the estimates use were measured on one machine (docs/performance.md): others run
-    slower or faster, and torch's matrix products most of all."""
+    their estimated seconds, summed), and how many there were; (1.0, 0) when none logged both. With
+    `family` (an agent class), its own jobs' where it has any: a planner's time is mostly torch's,
+    a task-ID baseline's mostly the simulator's, and a CPU may be slower at one than the other. The
+    step times the estimates use were measured on one machine (docs/performance.md)."""
     timed = [j for j in jobs_log if j.get("machine") == machine and (j.get("estimate_s") or 0) > 0 and "seconds" in j]
-    if not timed:
+    own = [j for j in timed if family is not None and job_family(j["job"]) == family]
+    chosen = own or timed
+    if not chosen:
         return 1.0, 0
-    return sum(j["seconds"] for j in timed) / sum(j["estimate_s"] for j in timed), len(timed)
+    return sum(j["seconds"] for j in chosen) / sum(j["estimate_s"] for j in chosen), len(chosen)
+
+
+def job_family(label: str) -> str:
+    """The agent class of a job label (`cdcp-nocost[...] s1 (seen tasks)` -> CDCPAgent)."""
+    from mtsafe_bench.eval.registry import get_agent
+
+    try:
+        return get_agent(label.split("[")[0].split(" ")[0]).cls.__name__
+    except (KeyError, ValueError):
+        return ""
 
 
 def machines_line(jobs_log: Sequence[dict[str, Any]]) -> str:
@@ -312,8 +325,8 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
     lengths = episode_lengths(Path(root))
     estimates = {job.label: sum(estimate_seconds(job, preset, Path(root), lengths).values()) for job in jobs}
     jobs_log = read_results(Path(root) / JOB_LOG)
-    budget = TimeBudget.start(hours, estimates, finished_jobs(jobs, preset, jobs_log),
-                              machine_factor(jobs_log, cpu_model())[0])
+    factors = {job.label: machine_factor(jobs_log, cpu_model(), job_family(job.label))[0] for job in jobs}
+    budget = TimeBudget.start(hours, estimates, finished_jobs(jobs, preset, jobs_log), factors)
     bar = tqdm(total=len(jobs), desc=f"reproduce {preset}", unit="job")
     done: list[dict] = []
 
@@ -353,10 +366,12 @@ class TimeBudget:
     skipped: list[str] = field(default_factory=list)
 
     @classmethod
-    def start(cls, hours: float | None, estimates: dict[str, float], finished: set[str], factor: float) -> TimeBudget:
+    def start(cls, hours: float | None, estimates: dict[str, float], finished: set[str],
+              factors: dict[str, float]) -> TimeBudget:
         if hours is not None and not hours > 0:
             raise ValueError(f"--hours must be positive, got {hours}")
-        seconds = {label: 0.0 if label in finished else cost * factor for label, cost in estimates.items()}
+        seconds = {label: 0.0 if label in finished else cost * factors.get(label, 1.0)
+                   for label, cost in estimates.items()}
         return cls(None if hours is None else time.time() + hours * 3600, seconds)
 
     def admits(self, job: Job) -> bool:
