@@ -176,6 +176,8 @@ def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
     assert machine_factor(log, "Slow CPU") == (2.0, 2)
     assert machine_factor(log, "Slow CPU", "CDCPAgent") == (3.0, 1)  # the class's own jobs where it has some
     assert machine_factor(log, "Slow CPU", "CMTDDAgent") == (2.0, 2)  # else every job's
+    assert machine_factor([*log, {"job": "retired s0", "seconds": 1.0, "estimate_s": 1.0, "machine": "Fast CPU"}],
+                          "Fast CPU", "CDCPAgent") == (0.5, 1)
     assert machine_factor(log, "Fast CPU") == (0.5, 1)
     assert machine_factor(log, "Other CPU") == (1.0, 0)
     assert machines_line(log) == "Fast CPU (1 job), Slow CPU (2 jobs), an unrecorded CPU (1 job)"

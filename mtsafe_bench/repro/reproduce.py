@@ -240,11 +240,12 @@ def machine_factor(jobs_log: Sequence[dict[str, Any]], machine: str, family: str
 
 def job_family(label: str) -> str:
     """The agent class of a job label (`cdcp-nocost[...] s1 (seen tasks)` -> CDCPAgent)."""
+    from mtsafe_bench.eval.agent import AgentError
     from mtsafe_bench.eval.registry import get_agent
 
     try:
         return get_agent(label.split("[")[0].split(" ")[0]).cls.__name__
-    except (KeyError, ValueError):
+    except AgentError:  # an agent no longer registered: counted with every job
         return ""
 
 
