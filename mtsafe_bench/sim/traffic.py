@@ -7,11 +7,14 @@ What changes against stock highway-env, and why:
 - Lane lookup after each simulation step searches the vehicle's current road and its successors
   (then the whole network only if that fails), instead of every lane of the map.
 - `SpatialRoad` (and `FastRoad` on it) runs each substep's steering, IDM (with its neighbour
-  search), motion, lane lookup, right-of-way predictions and collisions in the compiled kernels of
-  `sim.core`, over arrays gathered from the vehicle objects: the same simulator to rounding
-  (tests/test_core.py, docs/performance.md); MOBIL's lane changes too (`sim.core.mobil`). Route
-  following (`follow_road`, rare: at a lane's end) stays highway-env's. The
-  collision and right-of-way checks look only at the pairs close enough to matter.
+  search), motion, lane lookup, the right of way and collisions in the compiled kernels of
+  `sim.core`, over arrays gathered from the vehicle objects and kept from step to step
+  (`sim.traffic_arrays`): the same simulator to rounding (tests/test_core.py, docs/performance.md);
+  MOBIL's lane changes too (`sim.core.mobil`). Route following (`follow_road`, rare: at a lane's
+  end) stays highway-env's. The collision and right-of-way checks look only at the pairs close
+  enough to matter.
+- The right of way's front distances and `blocks` use libm and plain products (`sim.portable`),
+  so they round alike on every CPU.
 - Route prediction never indexes a lane the next road does not have (highway-env's
   `position_heading_along_route` raises IndexError when the next road has fewer lanes).
 """

@@ -1,11 +1,11 @@
-"""A road's vehicles as the arrays the compiled substep reads and writes, held across substeps.
+"""A road's vehicles as the arrays the compiled substep reads and writes, kept from step to step.
 
-`sim.traffic.SpatialRoad` gathers its vehicles into a `TrafficArrays` once, runs the kernels of
-every substep on it and writes it back into highway-env's objects (`scatter`) only where Python
-reads the objects: the right of way, the end of an environment step (`SafeDrivingEnv._simulate`),
-or at once where nobody asked the road to hold it. A vehicle's road following at a lane's end
-reads and writes that one vehicle (`follow_road`). Before, every substep gathered everything from
-the objects and scattered it back, which cost more than the kernels.
+`sim.traffic.SpatialRoad` gathers its vehicles into a `TrafficArrays`, runs the kernels of every
+substep on it, the right of way included, and writes it back into highway-env's objects
+(`scatter`) at the end of an environment step (`SafeDrivingEnv._simulate`), or at once where nobody
+asked the road to hold it. The next step starts from the same arrays unless cars came or went or
+an object was written in between (`traffic.TrackedWrites`); then they are gathered again. A
+vehicle's road following at a lane's end reads and writes that one vehicle (`follow_road`).
 """
 
 from __future__ import annotations
