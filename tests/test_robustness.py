@@ -136,6 +136,7 @@ def test_a_rebuilt_cache_file_is_named_with_its_reason(tmp_path, monkeypatch, ca
     (["drive", "--out", "/proc/no-such-folder"], "--out '/proc/no-such-folder' cannot be written"),
     (["reproduce", "--agents", "nonsense"], "agents ['nonsense'] are in none of the experiments"),
     (["reproduce", "--out", "{file}"], "is a file, not a folder"),
+    (["reproduce", "--hours", "0"], "--hours must be positive"),
     (["leaderboard", "--results", "/no/such/results"], "does not exist"),
 ])
 def test_bad_input_is_one_line_before_any_work(argv, expected, tmp_path, monkeypatch, capsys):
