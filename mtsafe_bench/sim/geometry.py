@@ -17,7 +17,7 @@ import numpy as np
 from highway_env.road.lane import AbstractLane, LineType
 from highway_env.road.road import RoadNetwork
 
-from mtsafe_bench.sim.portable import PortableCircularLane, PortableStraightLane, dot, solve2
+from mtsafe_bench.sim.portable import PortableCircularLane, PortableStraightLane, dot, solve2, unit
 
 LANE_WIDTH: float = AbstractLane.DEFAULT_WIDTH
 TWO_PI = 2.0 * np.pi
@@ -28,10 +28,6 @@ NONE, STRIPED, CONTINUOUS = LineType.NONE, LineType.STRIPED, LineType.CONTINUOUS
 def wrap_angle(angle: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return float((angle + np.pi) % TWO_PI - np.pi)
-
-
-def unit(heading: float) -> np.ndarray:
-    return np.array([math.cos(heading), math.sin(heading)])
 
 
 def right_normal(heading: float) -> np.ndarray:

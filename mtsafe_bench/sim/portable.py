@@ -1,8 +1,9 @@
 """Lane geometry and vector math that round alike on every x86 CPU.
 
 numpy's `dot` goes to OpenBLAS, whose kernel depends on the CPU (an fma chain on AVX-512 Xeons, a
-plain sum of products on AVX2 machines), and its `arctan2`, `arcsin`, `tan` and `arctan` run
-SIMD code that differs from libm's on AVX-512 machines. highway-env's lanes and a few of the
+plain sum of products on AVX2 machines), and on AVX-512 machines its `arctan2` runs SIMD code that
+differs from libm's (in ~7% of random cases on the Xeon), as `arcsin`, `tan` and `arctan` may (the
+same SIMD library serves them there). highway-env's lanes and a few of the
 simulator's own decisions used them, so the same seed gave different episodes on different CPUs
 (the `cpu` Hard datasets of an Intel Xeon and an AMD EPYC differed). Everything the simulation
 computes in Python now goes through libm (`math`) and explicit products, as the compiled kernels
