@@ -220,14 +220,20 @@ def _published(args: argparse.Namespace) -> dict[str, list[dict]]:
 
 
 def _reproduce_command(args: argparse.Namespace) -> int:
-    from mtsafe_bench.repro.reproduce import EXPERIMENTS, build_reproduction, estimate_seconds, plan_jobs, reproduce
+    from mtsafe_bench.repro.reproduce import (
+        EXPERIMENTS,
+        TimeBudget,
+        build_reproduction,
+        estimate_seconds,
+        plan_jobs,
+        reproduce,
+    )
 
     experiments = args.only.split(",") if args.only else None
     agents = args.agents.split(",") if args.agents else None
     jobs = plan_jobs(args.preset, experiments, agents, args.seeds)
     _positive(args, "seeds", "workers")
-    if args.hours is not None and not args.hours > 0:
-        raise ValueError(f"--hours must be positive, got {args.hours}")
+    TimeBudget.check(args.hours)
     root = Path(args.out or Path("runs") / f"reproduce-{args.preset}")
     if not args.dry_run:
         root = writable_folder(root, "--out")

@@ -366,11 +366,16 @@ class TimeBudget:
     seconds: dict[str, float]
     skipped: list[str] = field(default_factory=list)
 
+    @staticmethod
+    def check(hours: float | None) -> None:
+        """`hours` is none or positive (the CLI asks before any work)."""
+        if hours is not None and not hours > 0:
+            raise ValueError(f"--hours must be positive, got {hours}")
+
     @classmethod
     def start(cls, hours: float | None, estimates: dict[str, float], finished: set[str],
               factors: dict[str, float]) -> TimeBudget:
-        if hours is not None and not hours > 0:
-            raise ValueError(f"--hours must be positive, got {hours}")
+        cls.check(hours)
         seconds = {label: 0.0 if label in finished else cost * factors.get(label, 1.0)
                    for label, cost in estimates.items()}
         return cls(None if hours is None else time.time() + hours * 3600, seconds)

@@ -22,6 +22,7 @@ What changes against stock highway-env, and why:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -547,14 +548,8 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         conflict pass compiled (`sim.core.regulation.yielding_vehicles`); it writes only the yielding
         state of the cars it stops or releases, into their objects and the arrays' target speeds."""
         stale, vehicles, lanes, slots = self._stale, held.vehicles, held.lanes.tolist(), held.slots
-        for i, v in enumerate(vehicles):
-            if getattr(v, "is_yielding", False):
-                if v.yield_timer >= self.YIELD_DURATION * self.REGULATION_FREQUENCY:
-                    held.set_target_speed(i, slots[i], arrays.lanes[lanes[i]].speed_limit)
-                    v.__dict__.pop("color", None)
-                    v.is_yielding = False
-                else:
-                    v.yield_timer += 1
+        self._release_yielders(vehicles, lambda i, v: held.set_target_speed(i, slots[i],
+                                                                             arrays.lanes[lanes[i]].speed_limit))
         start, rows = [0], []
         for i, v in enumerate(vehicles):
             rows += v.route_rows(arrays, arrays.table.keys[lanes[i]]) if slots[i] >= 0 else []
@@ -566,12 +561,27 @@ class FastRoad(RegulatedRoad, SpatialRoad):
             np.array(rows, dtype=np.int64), np.arange(0.25, 3, 0.25), self.PREDICTION_HORIZON)
         for i in np.flatnonzero(gives_way).tolist():
             if slots[i] >= 0:  # a traffic car (the ego is the only other vehicle the kernels know)
-                v = vehicles[i]
-                v.color = self.YIELDING_COLOR
-                held.set_target_speed(i, slots[i], 0)
-                v.is_yielding = True
-                v.yield_timer = 0
+                self._stop_to_yield(vehicles[i], lambda i=i: held.set_target_speed(i, slots[i], 0))
         self._stale = stale
+
+    def _release_yielders(self, vehicles: list, restore: Callable[[int, TrafficVehicle], None]) -> None:
+        """The rule's first half: a car that has yielded for YIELD_DURATION drives on (`restore(i, v)`
+        gives it its lane's speed limit back), the others count on."""
+        for i, v in enumerate(vehicles):
+            if getattr(v, "is_yielding", False):
+                if v.yield_timer >= self.YIELD_DURATION * self.REGULATION_FREQUENCY:
+                    restore(i, v)
+                    v.__dict__.pop("color", None)
+                    v.is_yielding = False
+                else:
+                    v.yield_timer += 1
+
+    def _stop_to_yield(self, vehicle: TrafficVehicle, stop: Callable[[], None]) -> None:
+        """A car that gives way: `stop()` sets its target speed to 0."""
+        vehicle.color = self.YIELDING_COLOR
+        stop()
+        vehicle.is_yielding = True
+        vehicle.yield_timer = 0
 
     def junction_rows(self, arrays: RoadArrays) -> np.ndarray:
         """Per lane row of `arrays`, whether its road is inside a junction (`junction_roads`)."""
@@ -583,14 +593,7 @@ class FastRoad(RegulatedRoad, SpatialRoad):
 
     def _enforce_road_rules(self) -> None:
         """highway-env's rule, evaluated only for pairs that can meet within the horizon."""
-        for v in self.vehicles:
-            if getattr(v, "is_yielding", False):
-                if v.yield_timer >= self.YIELD_DURATION * self.REGULATION_FREQUENCY:
-                    v.target_speed = v.lane.speed_limit
-                    v.__dict__.pop("color", None)
-                    v.is_yielding = False
-                else:
-                    v.yield_timer += 1
+        self._release_yielders(self.vehicles, lambda i, v: setattr(v, "target_speed", v.lane.speed_limit))
         reach = np.array([abs(v.speed) * self.PREDICTION_HORIZON + v.LENGTH for v in self.vehicles])
         pairs = self.close_pairs(reach)
         possible = self.possible_conflicts(pairs)
@@ -599,7 +602,4 @@ class FastRoad(RegulatedRoad, SpatialRoad):
             if conflict:
                 yielding = self.yielding_vehicle(v1, v2)
                 if isinstance(yielding, TrafficVehicle):
-                    yielding.color = self.YIELDING_COLOR
-                    yielding.target_speed = 0
-                    yielding.is_yielding = True
-                    yielding.yield_timer = 0
+                    self._stop_to_yield(yielding, lambda v=yielding: setattr(v, "target_speed", 0))

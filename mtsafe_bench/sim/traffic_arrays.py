@@ -49,8 +49,7 @@ class TrafficArrays:
     targets: np.ndarray  # (vehicles,) int64, -1 for vehicles without a target lane (the ego)
     timers: np.ndarray  # (vehicles,)
     traffic: np.ndarray  # int64 indices of the traffic vehicles
-    others: list  # indices of the other vehicles (the ego)
-    slots: list  # per vehicle, its index among the traffic vehicles, -1 for the others
+    slots: list  # per vehicle, its index among the traffic vehicles, -1 for the others (the ego)
     lane_changing: np.ndarray  # (traffic,) bool: enable_lane_change
     action_params: np.ndarray  # (traffic, sim.core.substep.PARAMETERS)
     mobil_params: np.ndarray  # (traffic, sim.core.mobil.PARAMETERS)
@@ -88,7 +87,6 @@ class TrafficArrays:
             timers=np.array([v.timer if t else 0.0 for v, t in zip(vehicles, is_traffic, strict=True)],
                             dtype=np.float64),
             traffic=np.array(traffic, dtype=np.int64),
-            others=[i for i in range(len(vehicles)) if not is_traffic[i]],
             slots=slots,
             lane_changing=np.array([v.enable_lane_change for v in cars], dtype=bool),
             action_params=np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
@@ -123,7 +121,7 @@ class TrafficArrays:
         each step; the traffic's actions are the kernels' output) and the objects' bodies
         (highway-env's classes, whose writes nobody tracks)."""
         state = self.state
-        for i in self.others:
+        for i in (i for i, slot in enumerate(self.slots) if slot < 0):
             vehicle = self.vehicles[i]
             state[i, STATE_ACCELERATION] = vehicle.action["acceleration"]
             state[i, STATE_STEERING] = vehicle.action["steering"]
