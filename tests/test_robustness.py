@@ -17,7 +17,7 @@ from mtsafe_bench import datasets
 from mtsafe_bench.cli import main
 from mtsafe_bench.datasets import Preset, build
 from mtsafe_bench.eval import registry
-from mtsafe_bench.eval.results import EPISODE_KEY, append_result, read_results, record_key
+from mtsafe_bench.eval.results import EPISODE_KEY, append_result, model_id, read_results, record_key, set_aside
 
 SMALL = Preset(episodes=5, expert_episodes=2, max_steps=25)
 
@@ -76,6 +76,73 @@ def test_a_results_file_never_holds_an_episode_twice(tmp_path):
     assert append_result(path, {**record, "episode": 5}, EPISODE_KEY)
     with pytest.warns(UserWarning, match="torn"):
         assert [r["episode"] for r in read_results(path)] == [3, 4, 5]
+
+
+def test_set_aside_moves_only_the_stale_records_and_keeps_every_other_line(tmp_path):
+    path, archive = tmp_path / "r.jsonl", tmp_path / "superseded" / "r.jsonl"
+    lines = [json.dumps({"seed": s, "episode": e}) for s, e in ((0, 0), (1, 0), (0, 1))]
+    path.write_text("\n".join(lines) + "\n" + '{"seed": 0, "epi')  # and a torn last line
+    assert set_aside(path, lambda r: r["seed"] == 0, archive) == 2
+    assert path.read_text() == lines[1] + "\n" + '{"seed": 0, "epi'
+    assert [json.loads(line) for line in archive.read_text().splitlines()] == [json.loads(lines[0]),
+                                                                               json.loads(lines[2])]
+    assert set_aside(path, lambda r: r["seed"] == 0, archive) == 0
+
+
+def test_a_writer_that_waited_on_a_set_aside_writes_to_the_new_file(tmp_path):
+    """`set_aside` replaces the file under its lock: an append that waited for the lock must not
+    go to the replaced (unlinked) file, or a finished episode would be lost."""
+    import threading
+
+    from mtsafe_bench.common.files import atomic_write
+    from mtsafe_bench.eval import results
+
+    path = tmp_path / "r.jsonl"
+    append_result(path, {"episode": 0})
+    fd = results._locked(path)  # what set_aside holds while it rewrites
+    writer = threading.Thread(target=append_result, args=(path, {"episode": 1}))
+    writer.start()
+    time.sleep(0.2)
+    atomic_write(path, lambda handle: handle.write(b""))
+    os.close(fd)
+    writer.join(timeout=10)
+    assert [r["episode"] for r in read_results(path)] == [1]
+
+
+def test_records_of_another_model_are_set_aside_and_played_again(agent_data, tmp_path, monkeypatch):
+    """A seed's model trained again (a run resumed elsewhere) is another model: its old records go to
+    `superseded/`; records without a model's name (older runs) count as the model found on disk."""
+    import mtsafe_bench.eval.evaluation as evaluation
+    from mtsafe_bench.eval.runner import run
+
+    plan = run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
+    model = plan.model_dir(0) / "model"
+    original = read_results(plan.results_path)
+    assert len(original) == 4 and {r["model_id"] for r in original} == {model_id(model)}
+    ran, evaluate = [], evaluation.evaluate_batch
+    monkeypatch.setattr(evaluation, "evaluate_batch", lambda agent, slots, *a, **k: (
+        ran.extend(slots), evaluate(agent, slots, *a, **k))[1])
+
+    def rewrite(change):  # three of the four episodes finished, as a run stopped part-way leaves them
+        plan.results_path.write_text("".join(json.dumps(change(dict(r))) + "\n" for r in original[:3]))
+
+    rewrite(lambda r: {**r, "model_id": "0" * 16})  # played by a model no longer there
+    run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
+    archived = read_results(tmp_path / "superseded" / plan.results_path.relative_to(tmp_path))
+    assert len(ran) == 4 and len(archived) == 3 and {r["model_id"] for r in archived} == {"0" * 16}
+    again = read_results(plan.results_path)
+    assert sorted((r["task"], r["episode"], r["reward"], r["model_id"]) for r in again) == \
+        sorted((r["task"], r["episode"], r["reward"], r["model_id"]) for r in original)
+
+    ran.clear()
+    rewrite(lambda r: {k: v for k, v in r.items() if k != "model_id"})  # an older run's records
+    run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
+    assert len(ran) == 1 and len(read_results(plan.results_path)) == 4  # the model on disk played them
+    ran.clear()
+    rewrite(lambda r: {k: v for k, v in r.items() if k != "model_id"})
+    model.unlink()
+    run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)  # trained anew
+    assert len(ran) == 4 and all("model_id" in r for r in read_results(plan.results_path))
 
 
 def test_a_killed_collection_resumes_to_the_same_bytes(tmp_path, monkeypatch):

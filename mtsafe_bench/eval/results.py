@@ -2,20 +2,24 @@
 
 Each line goes out in a single `write` on a file opened for appending, then `fsync`: a crash can
 at worst leave a torn last line, which `read_results` skips (with a warning) and the resumed run
-recomputes. Nothing finished is ever rewritten, and no episode is written twice (`append_result`'s
-`key`).
+recomputes. No episode is written twice (`append_result`'s `key`), and every record names the model
+that played it (`model_id`). A finished record is rewritten only to move it out of the way, when its
+model is gone and another was trained in its place (`set_aside`): it goes to `superseded/`, never away.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import os
 import subprocess
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
+
+from mtsafe_bench.common.files import atomic_write
 
 try:
     import fcntl
@@ -56,6 +60,36 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+def model_id(path: Path) -> str:
+    """A short hash of a trained model's bytes (a file, or a folder's files in name order). Records
+    carry it because a model trained again is another model: torch's kernels, and so its weights,
+    differ between CPUs, so a run resumed elsewhere must not report old episodes as the new model's."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    for part in sorted(path.rglob("*")) if path.is_dir() else [path]:
+        if part.is_file():
+            digest.update(part.relative_to(path).as_posix().encode() if part != path else b"")
+            with part.open("rb") as handle:
+                for block in iter(lambda: handle.read(1 << 20), b""):
+                    digest.update(block)
+    return digest.hexdigest()[:16]
+
+
+def _locked(path: Path) -> int:
+    """An open descriptor of `path` (made if missing) under an exclusive lock, and still the file
+    that `path` names: a writer that waited while `set_aside` replaced the file opens the new one."""
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX)  # released when the file is closed
+        try:
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+
+
 def append_result(path: Path, record: dict[str, Any], key: Sequence[str] | None = None) -> bool:
     """Append one finished episode, durably. After a torn last line (a killed writer) the record
     starts on a fresh line, so the torn one costs only itself.
@@ -65,10 +99,8 @@ def append_result(path: Path, record: dict[str, Any], key: Sequence[str] | None 
     results file never holds two lines for one episode, whoever writes it. Returns whether it wrote."""
     path.parent.mkdir(parents=True, exist_ok=True)
     line = (json.dumps(record, sort_keys=True) + "\n").encode()
-    fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+    fd = _locked(path)
     try:
-        if fcntl is not None:
-            fcntl.flock(fd, fcntl.LOCK_EX)  # released when the file is closed
         if key is not None and record_key(record, key) in _keys_in(fd, path, tuple(key)):
             return False
         size = os.fstat(fd).st_size
@@ -79,6 +111,34 @@ def append_result(path: Path, record: dict[str, Any], key: Sequence[str] | None 
         if key is not None:
             _keys_in(fd, path, tuple(key))  # this record's key joins the set
         return True
+    finally:
+        os.close(fd)
+
+
+def set_aside(path: Path, stale: Callable[[dict[str, Any]], bool], archive: Path) -> int:
+    """Move the records of `path` for which `stale` holds to the end of `archive`, keeping every
+    other line (torn ones included) byte for byte. The archive is written first, then `path` is
+    replaced under its lock: a crash in between leaves a record in both places, never in neither.
+    Returns how many records moved."""
+    if not Path(path).exists():
+        return 0
+    fd = _locked(path)
+    try:
+        size = os.fstat(fd).st_size
+        lines = os.pread(fd, size, 0).splitlines(keepends=True)
+        moved, kept = [], []
+        for line in lines:
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                record = None
+            (moved if isinstance(record, dict) and stale(record) else kept).append(line)
+        if not moved:
+            return 0
+        for line in moved:
+            append_result(archive, json.loads(line))
+        atomic_write(Path(path), lambda handle: handle.write(b"".join(kept)))
+        return len(moved)
     finally:
         os.close(fd)
 

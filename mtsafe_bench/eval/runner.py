@@ -5,14 +5,20 @@ Layout under the run folder (default `runs/<preset>`):
     models/<agent>-<hash>/<train split>-s<seed>/model      the trained agent (its fit checkpoints beside it)
     results/<protocol>/<agent>-<hash>.jsonl               one line per finished evaluation episode
     results/curves/<agent>-<model hash>.jsonl             with `select`: evaluations during training
+    superseded/...                                         records of a model no longer there (below)
 The hash covers the agent's class, config, dataset preset and training threshold: a changed config
-never reuses a stale model or stale results.
+never reuses a stale model or stale results. Records also name the model that played them
+(`model_id`, a hash of its bytes): when a seed's model is missing and trained again (a run folder
+resumed from its published records on another machine, where torch trains another model), that
+seed's records of the old model are set aside before the new one plays, so no table mixes two models
+in one seed. Records without `model_id` (older runs) count as the model found on disk. A seed whose
+episodes are all finished is left as it is: one model played them.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -23,7 +29,7 @@ from mtsafe_bench.datasets.collection import SCENE_LENGTH
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.protocols import PROTOCOLS, Protocol, RunPreset, get_protocol, get_run_preset
 from mtsafe_bench.eval.registry import AgentEntry, agent_identity, get_agent
-from mtsafe_bench.eval.results import EPISODE_KEY, append_result, code_version, finished_episodes
+from mtsafe_bench.eval.results import EPISODE_KEY, append_result, code_version, finished_episodes, model_id, set_aside
 from mtsafe_bench.sim.tasks import DEFAULT_COST_THRESHOLD, get_task
 
 DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the agents
@@ -263,7 +269,7 @@ def _evaluate_job(job: EvalJob) -> int:
     agent.name = job.plan.entry.name
     agent.config.update({k: v for k, v in job.plan.config.items() if k in agent.EVAL_KEYS})
     agent.config.update(dict(job.setting))
-    plan, version = job.plan, code_version()  # once per batch: it asks git
+    plan, version, identity = job.plan, code_version(), model_id(job.model)  # once per batch
     bases = {}
     path, config_hash, fields, key = job.destination()
     for part in job.parts:
@@ -272,7 +278,7 @@ def _evaluate_job(job: EvalJob) -> int:
                        "preset": plan.preset.name, "task": task, "seed": job.seed,
                        "split": "unseen" if plan.protocol.is_fewshot(task) else "trained",
                        "reward_min": refs["reward_min"], "reward_max": refs["reward_max"], "code_version": version,
-                       "generator_version": plan.generator_version, **fields}
+                       "model_id": identity, "generator_version": plan.generator_version, **fields}
 
     def write(summary: dict[str, Any]) -> None:
         append_result(path, {**bases[summary["task"]], **summary}, key)
@@ -326,9 +332,17 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
     contexts = task_contexts(proto.eval_tasks, proto, plan.preset.dataset, proto.train_threshold)
     data = TrainingData(train_datasets, {t: contexts[t] for t in proto.train_tasks}, proto.train_threshold)
     seed_list = list(seeds if seeds is not None else range(plan.seeds))
-    done = finished_episodes(plan.results_path)
-    done |= reuse_shared_episodes(plan, seed_list, done)
     for seed in seed_list:
+        wanted = {(task, float(t), seed, e) for task in proto.eval_tasks for t in proto.thresholds
+                  for e in range(plan.episodes)}
+        if wanted <= finished_episodes(plan.results_path):
+            continue
+        fresh = not (plan.model_dir(seed) / "model").exists()
+        model = trained_agent(plan, seed, data)
+        belongs = model_records(model, fresh)
+        set_aside_other_models(plan, seed, belongs)
+        done = finished_episodes(plan.results_path)
+        done |= reuse_shared_episodes(plan, [seed], done, belongs)
         parts = []
         for task in proto.eval_tasks:
             slots = tuple((float(t), e) for t in proto.thresholds for e in range(plan.episodes)
@@ -337,7 +351,6 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
                 parts.append(TaskSlots(contexts[task], slots, normalization[task]))
         if not parts:
             continue
-        model = trained_agent(plan, seed, data)
         step, snapshot = (selected_snapshot(plan, seed, model, contexts, normalization, workers)
                           if plan.select else (None, None))
         setting = tuned_setting(plan, seed, model, (step, snapshot), contexts, normalization, workers)
@@ -346,13 +359,32 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
     return plan
 
 
-def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple]) -> set[tuple]:
+def model_records(model: Path, fresh: bool) -> Callable[[dict[str, Any]], bool]:
+    """Whether a record was played by `model`: it names it, or it names no model (an older run's)
+    and the model was on disk before this run, not `fresh`ly trained by it."""
+    identity = model_id(model)
+    return lambda record: record.get("model_id", None if fresh else identity) == identity
+
+
+def set_aside_other_models(plan: RunPlan, seed: int, belongs: Callable[[dict[str, Any]], bool]) -> int:
+    """Move the seed's records that its model did not play (results, training curve, tuning) to
+    `superseded/` under the run folder, as they were; returns how many moved."""
+    moved = 0
+    for path in (plan.results_path, plan.curves_path, plan.tuning_path):
+        archive = plan.root / "superseded" / path.relative_to(plan.root)
+        moved += set_aside(path, lambda r: r.get("seed") == seed and not belongs(r), archive)
+    return moved
+
+
+def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple],
+                          belongs: Callable[[dict[str, Any]], bool]) -> set[tuple]:
     """Copy into `plan`'s results the episodes it lacks that another protocol already ran with the
     same model and evaluation settings (the same `tag`: same training tasks and threshold, same
     selection). Such an episode is the same episode: its environment seed and the agent's random
     stream depend only on (seed, task, episode), and its context on the threshold and the task's
     prompts, so Table III's threshold-25 episodes repeat Tables I-II's. Few-shot contexts are never
-    shared. The copy names its source (`reused_from`); returns the keys copied."""
+    shared, nor another model's (`belongs`). The copy names its source (`reused_from`); returns the keys
+    copied."""
     from mtsafe_bench.eval.results import episode_key, read_results
 
     wanted = {(task, float(t), seed, e) for task in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(task)
@@ -365,7 +397,7 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple])
         for record in read_results(path):
             key = episode_key(record)
             if (key in wanted and record.get("preset") == plan.preset.name and "train_step" not in record
-                    and not source.is_fewshot(record["task"])):
+                    and not source.is_fewshot(record["task"]) and belongs(record)):
                 append_result(plan.results_path, {**record, "protocol": plan.protocol.name,
                                                   "reused_from": source.name}, EPISODE_KEY)
                 wanted.discard(key)
