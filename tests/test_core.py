@@ -411,3 +411,55 @@ def test_arrays_kept_between_steps_are_gathered_again_after_an_object_is_written
     car.speed, before = 0.0, len(gathered)
     env.step(driver.act(env))
     assert len(gathered) == before + 1 and car.speed < 1.0
+
+
+def test_the_drivers_searches_are_the_numpy_formulas_bit_for_bit():
+    """`sim.core.driver` against the scripted driver's former numpy, on a Hard route: random
+    obstacles (some out of reach, some stopped to give way, ties of gaps and distances) and ghosts,
+    and none at all."""
+    from mtsafe_bench.sim.core import driver
+    from mtsafe_bench.sim.portable import sin_cos
+
+    env = gym.make("mtsafe_bench/HardMean-v0").unwrapped
+    env.reset(seed=2)
+    tracker = env.tracker
+    rng = np.random.default_rng(3)
+    for n, g in ((0, 0), (1, 0), (6, 2), (40, 5)):
+        def bodies(count):
+            points = tracker.points_at(rng.uniform(0, tracker.length, count)) + rng.uniform(-6, 6, (count, 2))
+            return np.column_stack([points, rng.uniform(-np.pi, np.pi, count), rng.choice([5.0, 4.5], count),
+                                    rng.choice([2.0, 1.8], count), rng.uniform(0, 15, count).round()])
+        others, ghosts, yielding = bodies(n), bodies(g), rng.uniform(size=n) < 0.3
+        ego = tracker.points_at(np.array([tracker.length / 3]))[0]
+        count, progress, lateral, lengths, speeds, across, cosines, margins = driver.obstacles(
+            others, yielding, ghosts, ego[0], ego[1], 70.0, tracker.sample_points, tracker.sample_normals,
+            tracker.sample_progress, tracker.sample_headings, 1.0, 0.3)
+        near = np.linalg.norm(others[:, :2] - ego, axis=1) < 70.0
+        rows = np.concatenate([others[near], ghosts])
+        want_progress, want_lateral = tracker.project(rows[:, :2])
+        sines, want_cosines = sin_cos(rows[:, 2] - np.interp(want_progress, tracker.sample_progress,
+                                                             tracker.sample_headings))
+        assert count == near.sum() and np.array_equal(progress, want_progress)
+        assert np.array_equal(lateral, want_lateral) and np.array_equal(cosines, want_cosines)
+        assert np.array_equal(across, np.abs(sines) * rows[:, 3] / 2 + np.abs(want_cosines) * rows[:, 4] / 2)
+        assert np.array_equal(margins, np.where(np.concatenate([yielding[near], np.zeros(g, bool)]), 0.3, 1.0))
+        for ego_lateral in (0.0, 3.7, 1.85):
+            ahead = progress.round(0) - tracker.length / 3  # rounded: ties
+            in_path = (ahead > 0) & ~(np.abs(lateral - ego_lateral) > 2.0 / 2 + across + margins)
+            gaps = ahead - (5.0 + lengths) / 2
+            if in_path.any():
+                j = int(np.flatnonzero(in_path)[np.argmin(gaps[in_path])])
+                want = (gaps[j], 10.0 - speeds[j] * cosines[j])
+            else:
+                want = (np.inf, 0.0)
+            assert driver.leader(ahead, lateral, across, margins, lengths, speeds, cosines, ego_lateral, 2.0, 5.0,
+                                 10.0) == want
+            behind = [(-a, k) for k, (a, r) in enumerate(zip(ahead[:count], lateral[:count], strict=True))
+                      if a <= 0 and abs(r - ego_lateral) < 4.0 / 2]
+            if behind:
+                distance, k = min(behind, key=lambda item: item[0])
+                want = (distance - (5.0 + lengths[k]) / 2, speeds[k])
+            else:
+                want = (np.inf, 0.0)
+            assert driver.follower(ahead[:count], lateral[:count], lengths[:count], speeds[:count], 0.0, ego_lateral,
+                                   4.0, 5.0) == want

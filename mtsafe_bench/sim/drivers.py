@@ -24,9 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.vehicle.kinematics import Vehicle
 
+from mtsafe_bench.sim.core import driver as kernel
+from mtsafe_bench.sim.core import scene as route_kernel
 from mtsafe_bench.sim.geometry import LANE_WIDTH
 from mtsafe_bench.sim.lanes import GIVE_WAY_RANGE
-from mtsafe_bench.sim.portable import norm, sin_cos
+from mtsafe_bench.sim.portable import norm
 
 LOOK_RANGE = 70.0  # [m]
 STOP_SETBACK = 3.0  # [m] stop this far before a give-way line, clear of turning traffic
@@ -53,6 +55,44 @@ AGGRESSIVE = DriverParams(
 PRESETS = {"cautious": CAUTIOUS, "aggressive": AGGRESSIVE}
 
 
+@dataclass(frozen=True)
+class Obstacles:
+    """What the driver's searches look at along the ego's route, one entry per obstacle: the vehicles
+    and objects within LOOK_RANGE (the first `others`), then the crossing ghosts. Per obstacle:
+    progress, lateral offset (from lane 0), length, speed, half extent across the route, cosine of its
+    heading to the route's, path margin (`sim.core.driver.obstacles`)."""
+
+    others: int
+    progress: np.ndarray
+    lateral: np.ndarray
+    lengths: np.ndarray
+    speeds: np.ndarray
+    across: np.ndarray
+    cosines: np.ndarray
+    margins: np.ndarray
+
+    @classmethod
+    def none(cls) -> Obstacles:
+        return cls(0, *(np.zeros(0) for _ in range(7)))
+
+    @classmethod
+    def around(cls, env, scene, path_margin: float) -> Obstacles:
+        """The ego's obstacles after a step: the scene's other vehicles and objects (in the road's
+        order) and its crossing ghosts. A car stopped to give way to the ego keeps a small margin: it
+        waits for the ego to pass, and a full one would deadlock both (no margin at all let noisy
+        aggressive drivers clip it)."""
+        ego, others, tracker = env.vehicle, scene.others, env.tracker
+        entities = [v for v in env.road.vehicles if v is not ego] + env.road.objects
+        yielding = np.array([getattr(e, "is_yielding", False) and e.speed < 1.0 for e in entities], dtype=bool)
+        table = np.column_stack([others.positions, others.headings, others.lengths, others.widths, others.speeds])
+        ghosts = np.array([(g.position[0], g.position[1], g.heading, g.LENGTH, g.WIDTH, g.speed)
+                           for g in scene.lanes.ghosts], dtype=np.float64).reshape(-1, 6)
+        count, *arrays = kernel.obstacles(table, yielding, ghosts, ego.position[0], ego.position[1], LOOK_RANGE,
+                                          tracker.sample_points, tracker.sample_normals, tracker.sample_progress,
+                                          tracker.sample_headings, path_margin, min(YIELDING_MARGIN, path_margin))
+        return cls(int(count), *arrays)
+
+
 class RuleBasedDriver:
     """Drives a `SafeDrivingEnv` (pass the env or any wrapper of it to `act`)."""
 
@@ -61,8 +101,7 @@ class RuleBasedDriver:
         self.rng = np.random.default_rng(seed)
         self.target_lane: int | None = None
         self.lane_change_timer = 0.0
-        self._surroundings: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
-        self._obstacles: tuple[list, np.ndarray, np.ndarray] = ([], np.zeros(0), np.zeros(0))
+        self._obstacles = Obstacles.none()
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
@@ -73,20 +112,7 @@ class RuleBasedDriver:
         env = env.unwrapped
         scene = env.current_scene()  # what the observation shows, computed once per step
         state = scene.state
-        self._surroundings = self._project_others(env)
-        # what the leader search looks at, joined once per action: the vehicles and the crossing ghosts
-        others, progress, lateral = self._surroundings
-        ghosts = list(scene.lanes.ghosts)
-        ghost_progress, ghost_lateral = env.tracker.project(np.array([g.position for g in ghosts]).reshape(-1, 2))
-        self._obstacles = (others + ghosts, np.concatenate([progress, ghost_progress]),
-                           np.concatenate([lateral, ghost_lateral]))
-        obstacles = self._obstacles[0]
-        self._obstacle_arrays = (np.array([o.heading for o in obstacles], dtype=float),
-                                 np.array([o.LENGTH for o in obstacles], dtype=float),
-                                 np.array([o.WIDTH for o in obstacles], dtype=float),
-                                 np.array([o.speed for o in obstacles], dtype=float),
-                                 np.array([getattr(o, "is_yielding", False) and o.speed < 1.0 for o in obstacles],
-                                          dtype=bool))
+        self._obstacles = Obstacles.around(env, scene, self.params.path_margin)  # once per action
         self._choose_lane(env, state)
         steer = self._steering(env, state)
         accel = self._acceleration(env, state, scene.lanes.conflict_time)
@@ -154,7 +180,9 @@ class RuleBasedDriver:
         v = ego.speed
         # the look-ahead for speed limits shrinks with the time gap: a tailgater also brakes late for a slow bend
         look_ahead = max(8.0, (p.time_gap + 0.5) * v)
-        v0 = max(p.speed_factor * tracker.speed_limit_ahead(state.progress, look_ahead), 1.0)
+        limit = route_kernel.speed_limit_ahead(state.progress, state.progress + look_ahead, tracker.sample_progress,
+                                               tracker.sample_limits)
+        v0 = max(p.speed_factor * limit, 1.0)
         gap, closing = self._leader(env, state, self._lane(state))
         stop_gap = self._give_way_gap(env, state, conflict)
         if stop_gap < gap:
@@ -166,57 +194,27 @@ class RuleBasedDriver:
             interaction = (max(desired, 0.0) / max(gap, 0.5)) ** 2
         return float(p.max_acceleration * (free - interaction))
 
-    @staticmethod
-    def _project_others(env) -> tuple[list, np.ndarray, np.ndarray]:
-        """The vehicles and obstacles within LOOK_RANGE, with their progress and lateral offset along the
-        ego's route; computed once per action and shared by the leader and follower searches."""
-        ego = env.vehicle
-        entities = [v for v in env.road.vehicles + env.road.objects if v is not ego]
-        positions = np.array([v.position for v in entities]).reshape(-1, 2)
-        near = np.linalg.norm(positions - ego.position, axis=1) < LOOK_RANGE
-        others = [v for v, keep in zip(entities, near.tolist(), strict=True) if keep]
-        progress, lateral = env.tracker.project(positions[near])
-        return others, progress, lateral
-
     def _follower(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle behind the ego in `lane`, and its speed."""
-        others, progress, lateral = self._surroundings
-        if not others:
-            return float("inf"), 0.0
-        behind = [(state.progress - s, o) for o, s, r in zip(others, progress, lateral, strict=True)
-                  if s <= state.progress and abs(r - lane * LANE_WIDTH) < LANE_WIDTH / 2]
-        if not behind:
-            return float("inf"), 0.0
-        distance, follower = min(behind, key=lambda item: item[0])
-        return distance - (env.vehicle.LENGTH + follower.LENGTH) / 2, float(follower.speed)
+        o, n = self._obstacles, self._obstacles.others  # not the ghosts
+        gap, speed = kernel.follower(o.progress[:n], o.lateral[:n], o.lengths[:n], o.speeds[:n], state.progress,
+                                     lane * LANE_WIDTH, LANE_WIDTH, env.vehicle.LENGTH)
+        return float(gap), float(speed)
 
     def _leader(self, env, state, lane: int) -> tuple[float, float]:
         """Bumper gap to the nearest vehicle in the ego's path along `lane`, and the closing speed."""
-        others, progress, lateral = self._obstacles
-        if not others:
-            return float("inf"), 0.0
-        tracker, ego = env.tracker, env.vehicle
-        headings, lengths, widths, speeds, yielding = self._obstacle_arrays
+        o, ego = self._obstacles, env.vehicle
         # the path runs from where the ego is now towards the target lane's centre
-        ego_lateral = lane * LANE_WIDTH if lane != state.lane_id else tracker.lateral_from_reference(state)
-        ahead = progress - state.progress
-        route_heading = np.interp(progress, tracker.sample_progress, tracker.sample_headings)
-        sines, cosines = sin_cos(headings - route_heading)
-        across = np.abs(sines) * lengths / 2 + np.abs(cosines) * widths / 2
-        # a car stopped to give way to the ego keeps a small margin: it waits for the ego to pass, and a
-        # full one would deadlock both (no margin at all let noisy aggressive drivers clip it)
-        margin = np.where(yielding, min(YIELDING_MARGIN, self.params.path_margin), self.params.path_margin)
-        in_path = (ahead > 0) & ~(np.abs(lateral - ego_lateral) > ego.WIDTH / 2 + across + margin)
-        if not in_path.any():
-            return float("inf"), 0.0
-        gaps = ahead - (ego.LENGTH + lengths) / 2
-        j = int(np.flatnonzero(in_path)[np.argmin(gaps[in_path])])
-        return float(gaps[j]), float(ego.speed - speeds[j] * cosines[j])
+        ego_lateral = lane * LANE_WIDTH if lane != state.lane_id else env.tracker.lateral_from_reference(state)
+        gap, closing = kernel.leader(o.progress - state.progress, o.lateral, o.across, o.margins, o.lengths, o.speeds,
+                                     o.cosines, ego_lateral, ego.WIDTH, ego.LENGTH, ego.speed)
+        return float(gap), float(closing)
 
     def _give_way_gap(self, env, state, conflict: float) -> float:
         """Distance to the stop line while a conflict is predicted within the driver's yield horizon
         (`conflict`: the observation's `lanes.conflict_time`), else infinity."""
-        distance = env.tracker.distance_to_give_way(state.progress)
+        tracker = env.tracker
+        distance = route_kernel.distance_to_give_way(state.progress, tracker.give_way_starts, tracker.give_way_ends)
         if self.params.yield_horizon <= 0 or not 0.0 < distance < GIVE_WAY_RANGE:
             return float("inf")
         if conflict <= self.params.yield_horizon:

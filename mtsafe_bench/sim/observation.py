@@ -57,13 +57,14 @@ def feature_names(observed_vehicles: int) -> list[str]:
 
 @dataclass(frozen=True)
 class Others:
-    """Every other vehicle and obstacle: world positions, velocities, headings, lengths."""
+    """Every other vehicle and obstacle: world positions, velocities, headings, lengths, widths, speeds."""
 
     positions: np.ndarray
     velocities: np.ndarray
     headings: np.ndarray
     lengths: np.ndarray
     widths: np.ndarray
+    speeds: np.ndarray
 
 
 def build_observation(

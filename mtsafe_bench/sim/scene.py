@@ -64,6 +64,7 @@ def reference_scene(env) -> Scene:
         headings=np.array([e.heading for e in entities], dtype=float),
         lengths=np.array([e.LENGTH for e in entities], dtype=float),
         widths=np.array([e.WIDTH for e in entities], dtype=float),
+        speeds=np.array([e.speed for e in entities], dtype=float),
     )
     traffic = lane_traffic(state, tracker, ego, env.road.vehicles, others.positions, others.velocities,
                            others.headings, others.lengths, others.widths)
@@ -111,5 +112,5 @@ def compiled_scene(env, arrays) -> Scene:
         n[kernel.HEADWAY_GAP], n[kernel.CROSSING_GAP], n[kernel.CROSSING_CLEARANCE], n[kernel.CONFLICT_TIME],
         tuple(Ghost(row[:2].copy(), float(row[2]), float(row[3]), float(row[4])) for row in ghosts),
     )
-    others = Others(positions, velocities, headings, lengths, widths)
+    others = Others(positions, velocities, headings, lengths, widths, speeds)
     return Scene(state, others, traffic, n[kernel.HEADWAY], obs)

@@ -4,6 +4,8 @@
 (IDM's neighbour search), `dynamics` (IDM, the action clamps, the kinematic bicycle), `substep`
 (the traffic's actions and every vehicle's motion and lane lookup), `regulation` (the right-of-way
 predictions), `collisions` (the collision test and pass), `road` (what the kernels know of a
-network). `sim.traffic` runs a substep through them over arrays gathered from highway-env's vehicle
-objects; each kernel is checked against highway-env's own function (tests/test_core.py).
+network), `scene` (the ego's scene and observation), `driver` (the scripted driver's searches).
+`sim.traffic` runs a substep through them over arrays gathered from highway-env's vehicle objects;
+each kernel is checked against highway-env's own function or the numpy reference (tests/test_core.py,
+tests/test_scene.py).
 """

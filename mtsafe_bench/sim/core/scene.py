@@ -117,6 +117,18 @@ def distance_to_give_way(progress, starts, ends):
 
 
 @njit(cache=True)
+def speed_limit_ahead(progress, reach, sample_progress, sample_limits):
+    """`RouteTracker.speed_limit_ahead`: the lowest limit sampled from `progress` to `reach`, the
+    route's last if none is sampled there."""
+    limit, found = sample_limits[-1], False
+    for q in range(sample_progress.shape[0]):
+        if progress <= sample_progress[q] <= reach:
+            limit = sample_limits[q] if not found else min(limit, sample_limits[q])
+            found = True
+    return limit
+
+
+@njit(cache=True)
 def points_at(progress, lateral, sample_progress, sample_points, sample_normals):
     """`RouteTracker.points_at`: world points `lateral` metres right of the reference line."""
     out = np.empty((progress.shape[0], 2))
@@ -306,13 +318,7 @@ def _observation(numbers, exists, leader_gap, leader_closing, follower_gap, foll
     for t in range(turns.shape[0]):
         out[i], out[i + 1] = math.sin(turns[t]), math.cos(turns[t])
         i += 2
-    reach = progress + lookahead[-1]
-    limit, found = sample_limits[-1], False
-    for q in range(sample_progress.shape[0]):
-        if progress <= sample_progress[q] <= reach:
-            limit = sample_limits[q] if not found else min(limit, sample_limits[q])
-            found = True
-    out[i] = limit / p[SPEED_SCALE]
+    out[i] = speed_limit_ahead(progress, progress + lookahead[-1], sample_progress, sample_limits) / p[SPEED_SCALE]
     out[i + 1] = min(give_way, p[JUNCTION_SCALE]) / p[JUNCTION_SCALE]
     out[i + 2] = min(route_length - progress, p[GOAL_SCALE]) / p[GOAL_SCALE]
     i += 3
