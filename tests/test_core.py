@@ -463,3 +463,21 @@ def test_the_drivers_searches_are_the_numpy_formulas_bit_for_bit():
                 want = (np.inf, 0.0)
             assert driver.follower(ahead[:count], lateral[:count], lengths[:count], speeds[:count], 0.0, ego_lateral,
                                    4.0, 5.0) == want
+
+
+@pytest.mark.parametrize("task", ["EasyMean", "MediumMean", "HardMean"])
+def test_the_compiled_route_samples_are_the_lane_objects(task, monkeypatch):
+    """`RouteTracker`'s reference line from the lane table, bit for bit what the lane objects give."""
+    import mtsafe_bench.sim.route as route
+
+    env = gym.make(f"mtsafe_bench/{task}-v0").unwrapped
+    for seed in range(4):
+        env.reset(seed=seed)
+        tracker = env.tracker
+        compiled = {name: getattr(tracker, name).copy() for name in
+                    ("sample_progress", "sample_points", "sample_headings", "sample_normals", "sample_limits")}
+        with monkeypatch.context() as patch:
+            patch.setattr(route.RoadArrays, "of", staticmethod(lambda network: None))
+            tracker._sample()
+        for name, values in compiled.items():
+            assert np.array_equal(getattr(tracker, name), values), name

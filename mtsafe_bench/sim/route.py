@@ -12,7 +12,9 @@ import numpy as np
 from highway_env.road.road import RoadNetwork
 
 from mtsafe_bench.sim.core.lanes import X0, Y0
+from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.route import project as project_onto_samples
+from mtsafe_bench.sim.core.route import sample_route
 from mtsafe_bench.sim.geometry import LANE_WIDTH, right_normal, wrap_angle
 
 SAMPLE_SPACING = 1.0  # [m]
@@ -48,19 +50,28 @@ class RouteTracker:
         self.road_index = 0
 
     def _sample(self) -> None:
+        """The reference line every SAMPLE_SPACING metres: in one compiled call on the network's lane
+        table (`sim.core.route.sample_route`, the lanes' own formulas), else from the lane objects."""
         progress = np.arange(0.0, self.length + SAMPLE_SPACING, SAMPLE_SPACING)
-        points, headings, limits = [], [], []
-        for p in progress:
-            k = int(min(np.searchsorted(self.offsets, p, side="right") - 1, len(self.roads) - 1))
-            lane = self.network.get_lane((*self.roads[k], 0))
-            s = (p - self.offsets[k]) / self.nominal[k] * lane.length
-            points.append(lane.position(s, 0.0))
-            headings.append(lane.heading_at(s))
-            limits.append(lane.speed_limit)
+        arrays = RoadArrays.of(self.network)
+        if arrays is not None:
+            road_rows = np.array([arrays.table.index[(a, b, 0)] for a, b in self.roads], dtype=np.int64)
+            points, headings, normals, limits = sample_route(arrays.table.rows, road_rows, self.offsets,
+                                                             self.nominal, progress)
+        else:
+            points, headings, limits = [], [], []
+            for p in progress:
+                k = int(min(np.searchsorted(self.offsets, p, side="right") - 1, len(self.roads) - 1))
+                lane = self.network.get_lane((*self.roads[k], 0))
+                s = (p - self.offsets[k]) / self.nominal[k] * lane.length
+                points.append(lane.position(s, 0.0))
+                headings.append(lane.heading_at(s))
+                limits.append(lane.speed_limit)
+            normals = [right_normal(h) for h in headings]
         self.sample_progress = progress
         self.sample_points = np.array(points)
         self.sample_headings = np.unwrap(np.array(headings))
-        self.sample_normals = np.array([right_normal(h) for h in headings])
+        self.sample_normals = np.array(normals)
         self.sample_limits = np.array(limits)
 
     def locate(self, position: np.ndarray, heading: float) -> RouteState:

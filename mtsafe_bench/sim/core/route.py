@@ -1,16 +1,44 @@
-"""The ego's route frame in a compiled kernel: world points projected onto the route's sampled
-reference line (`sim.route.RouteTracker`).
+"""The ego's route frame in compiled kernels: the route's sampled reference line, and world points
+projected onto it (`sim.route.RouteTracker`).
 
-Only products, sums and comparisons, in the order the numpy formula computes them, so both give
-the same bits (tests/test_core.py checks it on real scenes of every task). numpy spent its time on
-the brute-force nearest-sample search (one points x samples distance matrix per call, a few
-hundred samples per route): compiled, it is about 12x cheaper.
+The projection is only products, sums and comparisons, in the order the numpy formula computes
+them, and the sampling the lanes' own formulas with libm's trigonometry, so both give the same bits
+as the Python they replace (tests/test_core.py checks it on real scenes and routes of every
+difficulty). numpy spent its time on the brute-force nearest-sample search (one points x samples
+distance matrix per call, a few hundred samples per route): compiled, it is about 12x cheaper; the
+sampling in Python was half of an episode's reset.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
+
+from mtsafe_bench.sim.core.lanes import LENGTH, SPEED_LIMIT, heading_at, position
+
+
+@njit(cache=True)
+def sample_route(rows: np.ndarray, road_rows: np.ndarray, offsets: np.ndarray, nominal: np.ndarray,
+                 progress: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Points, headings, right normals and speed limits of the reference line (lane 0 of each road, rows
+    `road_rows` of the lane table) at each `progress`: the road where the progress falls (the last
+    one past the end), at the same fraction of its lane's length as of its nominal length."""
+    n, roads = progress.shape[0], road_rows.shape[0]
+    points, headings, normals, limits = np.empty((n, 2)), np.empty(n), np.empty((n, 2)), np.empty(n)
+    for i in range(n):
+        p = progress[i]
+        k = 0  # as numpy's searchsorted(offsets, p, side="right") - 1, at most the last road
+        while k + 1 < offsets.shape[0] and offsets[k + 1] <= p:
+            k += 1
+        k = min(k, roads - 1)
+        row = road_rows[k]
+        s = (p - offsets[k]) / nominal[k] * rows[row, LENGTH]
+        points[i, 0], points[i, 1] = position(rows, row, s, 0.0)
+        headings[i], limits[i] = heading_at(rows, row, s), rows[row, SPEED_LIMIT]
+        normals[i, 0], normals[i, 1] = -math.sin(headings[i]), math.cos(headings[i])  # `geometry.right_normal`
+    return points, headings, normals, limits
 
 
 @njit(cache=True)
