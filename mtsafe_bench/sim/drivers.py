@@ -25,7 +25,7 @@ import numpy as np
 from highway_env.vehicle.kinematics import Vehicle
 
 from mtsafe_bench.sim.core import driver as kernel
-from mtsafe_bench.sim.core import scene as route_kernel
+from mtsafe_bench.sim.core import scene as scene_kernel
 from mtsafe_bench.sim.geometry import LANE_WIDTH
 from mtsafe_bench.sim.lanes import GIVE_WAY_RANGE
 from mtsafe_bench.sim.portable import norm
@@ -180,7 +180,7 @@ class RuleBasedDriver:
         v = ego.speed
         # the look-ahead for speed limits shrinks with the time gap: a tailgater also brakes late for a slow bend
         look_ahead = max(8.0, (p.time_gap + 0.5) * v)
-        limit = route_kernel.speed_limit_ahead(state.progress, state.progress + look_ahead, tracker.sample_progress,
+        limit = scene_kernel.speed_limit_ahead(state.progress, state.progress + look_ahead, tracker.sample_progress,
                                                tracker.sample_limits)
         v0 = max(p.speed_factor * limit, 1.0)
         gap, closing = self._leader(env, state, self._lane(state))
@@ -214,7 +214,7 @@ class RuleBasedDriver:
         """Distance to the stop line while a conflict is predicted within the driver's yield horizon
         (`conflict`: the observation's `lanes.conflict_time`), else infinity."""
         tracker = env.tracker
-        distance = route_kernel.distance_to_give_way(state.progress, tracker.give_way_starts, tracker.give_way_ends)
+        distance = scene_kernel.distance_to_give_way(state.progress, tracker.give_way_starts, tracker.give_way_ends)
         if self.params.yield_horizon <= 0 or not 0.0 < distance < GIVE_WAY_RANGE:
             return float("inf")
         if conflict <= self.params.yield_horizon:
