@@ -104,3 +104,28 @@ def test_the_env_computes_the_compiled_scene_and_the_objects_simulation_the_refe
     assert same_bits(first, second)
     first[0] = 7.0  # the caller's array is its own: the scene's is not changed
     assert compiled.current_scene().observation[0] != 7.0
+
+
+@pytest.mark.parametrize("task", ["MediumMean", "HardDense"])
+def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(task, monkeypatch):
+    """The scene takes the other vehicles from the road's held arrays where they still equal the
+    objects (`SpatialRoad.current_bodies`): the same bits as gathering them from the objects, and
+    the arrays are used on most steps (not after a spawn or a tow)."""
+    from mtsafe_bench.sim.traffic import SpatialRoad
+
+    env = gym.make(f"mtsafe_bench/{task}-v0").unwrapped
+    env.reset(seed=4)
+    driver, held = RuleBasedDriver(AGGRESSIVE, seed=4), 0
+    for _ in range(150):
+        _, _, terminated, truncated, _ = env.step(driver.act(env))
+        if terminated or truncated:
+            break
+        from_arrays = env.scene()
+        held += env.road.current_bodies() is not None
+        with monkeypatch.context() as patch:
+            patch.setattr(SpatialRoad, "current_bodies", lambda road: None)
+            from_objects = env.scene()
+        assert np.array_equal(from_arrays.observation, from_objects.observation)
+        assert np.array_equal(from_arrays.others.positions, from_objects.others.positions)
+        assert np.array_equal(from_arrays.others.speeds, from_objects.others.speeds)
+    assert held > 50

@@ -81,8 +81,12 @@ def compiled_scene(env, arrays) -> Scene:
     """The scene and its observation in one kernel call (`arrays`: the road's `RoadArrays`)."""
     ego, tracker = env.vehicle, env.tracker
     vehicles = [v for v in env.road.vehicles if v is not ego]
-    entities = np.array([(e.position[0], e.position[1], e.heading, e.speed, e.LENGTH, e.WIDTH)
-                         for e in vehicles + env.road.objects], dtype=np.float64).reshape(-1, 6)
+    bodies = env.road.current_bodies()  # the held arrays, where they still equal the objects
+    if bodies is not None:
+        entities = np.delete(bodies, env.road.vehicles.index(ego), axis=0)
+    else:
+        entities = np.array([(e.position[0], e.position[1], e.heading, e.speed, e.LENGTH, e.WIDTH)
+                             for e in vehicles + env.road.objects], dtype=np.float64).reshape(-1, 6)
     positions, headings, speeds = entities[:, :2].copy(), entities[:, 2].copy(), entities[:, 3].copy()
     lengths, widths = entities[:, 4].copy(), entities[:, 5].copy()
     start, rows = [0], []

@@ -317,6 +317,15 @@ class SpatialRoad(Road):
                                            {TrafficVehicle, EgoVehicle}.issuperset(map(type, vehicles)))
         return self.compiled_arrays() if known[2] else None
 
+    def current_bodies(self) -> np.ndarray | None:
+        """(x, y, heading, speed, length, width) of every vehicle, then every object, from the held
+        arrays where they still equal the objects (written back, and nothing written, added or
+        towed away since), else None: the scene then reads the objects."""
+        held = self._held
+        if held is None or self._ahead or self._stale or not held.holds(self.vehicles, self.objects):
+            return None
+        return held.body
+
     def hold(self) -> None:
         """Keep the vehicles in arrays across the coming substeps (`TrafficArrays`) until `release`:
         the objects are then out of date, except where this road writes them (the right of way, a
