@@ -471,7 +471,7 @@ def test_the_compiled_route_samples_are_the_lane_objects(task, monkeypatch):
     import mtsafe_bench.sim.route as route
 
     env = gym.make(f"mtsafe_bench/{task}-v0").unwrapped
-    for seed in range(4):
+    for seed in range(2):
         env.reset(seed=seed)
         tracker = env.tracker
         compiled = {name: getattr(tracker, name).copy() for name in

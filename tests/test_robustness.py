@@ -115,7 +115,7 @@ def test_records_of_another_model_are_set_aside_and_played_again(agent_data, tmp
     import mtsafe_bench.eval.evaluation as evaluation
     from mtsafe_bench.eval.runner import run
 
-    plan = run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
+    plan = run("random", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
     model = plan.model_dir(0) / "model"
     original = read_results(plan.results_path)
     assert len(original) == 4 and {r["model_id"] for r in original} == {model_id(model)}
@@ -127,7 +127,7 @@ def test_records_of_another_model_are_set_aside_and_played_again(agent_data, tmp
         plan.results_path.write_text("".join(json.dumps(change(dict(r))) + "\n" for r in original[:3]))
 
     rewrite(lambda r: {**r, "model_id": "0" * 16})  # played by a model no longer there
-    run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
+    run("random", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
     archived = read_results(tmp_path / "superseded" / plan.results_path.relative_to(tmp_path))
     assert len(ran) == 4 and len(archived) == 3 and {r["model_id"] for r in archived} == {"0" * 16}
     again = read_results(plan.results_path)
@@ -136,12 +136,12 @@ def test_records_of_another_model_are_set_aside_and_played_again(agent_data, tmp
 
     ran.clear()
     rewrite(lambda r: {k: v for k, v in r.items() if k != "model_id"})  # an older run's records
-    run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
+    run("random", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)
     assert len(ran) == 1 and len(read_results(plan.results_path)) == 4  # the model on disk played them
     ran.clear()
     rewrite(lambda r: {k: v for k, v in r.items() if k != "model_id"})
     model.unlink()
-    run("bc-safe", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)  # trained anew
+    run("random", "standard", "tiny", root=tmp_path, workers=1, tasks=SMALL_TASKS)  # trained anew
     assert len(ran) == 4 and all("model_id" in r for r in read_results(plan.results_path))
 
 

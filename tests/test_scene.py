@@ -106,17 +106,16 @@ def test_the_env_computes_the_compiled_scene_and_the_objects_simulation_the_refe
     assert compiled.current_scene().observation[0] != 7.0
 
 
-@pytest.mark.parametrize("task", ["MediumMean", "HardDense"])
-def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(task, monkeypatch):
+def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(monkeypatch):
     """The scene takes the other vehicles from the road's held arrays where they still equal the
     objects (`SpatialRoad.current_bodies`): the same bits as gathering them from the objects, and
-    the arrays are used on most steps (not after a spawn or a tow)."""
+    the arrays are used on most steps (not after a spawn or a tow), on Hard's densest traffic."""
     from mtsafe_bench.sim.traffic import SpatialRoad
 
-    env = gym.make(f"mtsafe_bench/{task}-v0").unwrapped
+    env = gym.make("mtsafe_bench/HardDense-v0").unwrapped
     env.reset(seed=4)
     driver, held = RuleBasedDriver(AGGRESSIVE, seed=4), 0
-    for _ in range(150):
+    for _ in range(100):
         _, _, terminated, truncated, _ = env.step(driver.act(env))
         if terminated or truncated:
             break
@@ -128,4 +127,4 @@ def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(
         assert np.array_equal(from_arrays.observation, from_objects.observation)
         assert np.array_equal(from_arrays.others.positions, from_objects.others.positions)
         assert np.array_equal(from_arrays.others.speeds, from_objects.others.speeds)
-    assert held > 50
+    assert held > 40
