@@ -4,6 +4,9 @@ import pytest
 
 # pygame warns on every import without it; rendering itself is offscreen (render_mode="rgb_array").
 os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
+# One torch thread, here and in the CLIs the tests start: the test models are tiny, and on 2 cores a
+# second thread only waits (beside any other busy process, an MLP's 800 steps took 122 s, not 16).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 OBS_SIZE = 95  # the observation of generator version 6 (mtsafe_bench.sim.observation.feature_names(8))
 SMALL_TASKS = ["EasySparse", "EasyDense"]  # one seen and one unseen task: every protocol has work on both
