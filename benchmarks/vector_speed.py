@@ -7,7 +7,10 @@ Each size steps `gym.make_vec(..., num_envs=N, vectorization_mode="vector_entry_
 `--steps` calls with a fixed mild action (0.2 throttle, straight wheels; episodes that end reset
 themselves, as a collection run's would), counting N environment steps per call. The stock env
 (intersection-v0 for Medium and Hard, highway-v0 for Easy, as in env_speed.py) idles at the same
-traffic. Printed: steps/s and the ratio to stock (issue 25's target at N = 64: 100x).
+traffic. Printed: steps/s, the ratio to stock (issue 25's target at N = 64: 100x) and how many
+steps an episode lasts: the fixed action leaves the road at the first bend or junction, so an
+episode of about 35 steps (collection and evaluation episodes last 100-600) and its reset (5-10 ms)
+weigh more here than in a collection run.
 """
 
 from __future__ import annotations
@@ -22,18 +25,20 @@ from env_speed import STOCK, time_stock
 import mtsafe_bench
 
 
-def time_vector(task: str, size: int, calls: int) -> tuple[float, float]:
+def time_vector(task: str, size: int, calls: int) -> tuple[float, float, float]:
     env = gym.make_vec(f"mtsafe_bench/{task}-v0", num_envs=size, vectorization_mode="vector_entry_point")
     env.reset(seed=0)
     action = np.tile([0.2, 0.0], (size, 1))
     for _ in range(5):  # warm up: numba's cached kernels load on the first step
         env.step(action)
-    counts = []
+    counts, ended = [], 0
     start = time.perf_counter()
     for _ in range(calls):
-        *_, infos = env.step(action)
+        _, _, terminated, truncated, infos = env.step(action)
         counts.append(float(np.mean(infos["vehicles"])))
-    return size * calls / (time.perf_counter() - start), float(np.mean(counts))
+        ended += int(np.sum(terminated | truncated))
+    rate = size * calls / (time.perf_counter() - start)
+    return rate, float(np.mean(counts)), size * calls / max(ended, 1)
 
 
 def main() -> None:
@@ -44,10 +49,11 @@ def main() -> None:
     args = parser.parse_args()
     kind = STOCK[mtsafe_bench.get_task(args.task).scenario]
     for size in (int(s) for s in args.sizes.split(",")):
-        rate, vehicles = time_vector(args.task, size, args.steps)
+        rate, vehicles, length = time_vector(args.task, size, args.steps)
         stock, stock_vehicles = time_stock(kind, round(vehicles), 300, seed=0)
         print(f"{args.task} N={size:3d}: {rate:8.1f} steps/s ({vehicles:.1f} vehicles); {kind} {stock:6.1f} steps/s "
-              f"({stock_vehicles:.1f} vehicles); ratio {rate / stock:6.2f}", flush=True)
+              f"({stock_vehicles:.1f} vehicles); ratio {rate / stock:6.2f}; an episode ends (and resets) every "
+              f"{length:.0f} steps", flush=True)
 
 
 if __name__ == "__main__":
