@@ -2,10 +2,13 @@
 
     python benchmarks/replay_episode.py --run runs/reproduce-cpu --agent cdcp --task MediumSparse --episode 9
         [--protocol standard] [--seed 0] [--threshold 25] [--features give_way_distance,conflict_time,path_gap]
+        [--model <run>/models/<agent>-<hash>/all-s0/model]
 
 The episode's record under `<run>/results/<protocol>/` names what was reported: the model's seed,
-the selected snapshot (`snapshot_step`) and the tuned evaluation settings (`tuned`). The model is
-loaded from `<run>/models/` as the runner saved it, given those settings, and runs the episode
+the selected snapshot (`snapshot_step`), the tuned evaluation settings (`tuned`) and, in records
+written since f582fa6, the model (`model_id`). The model is loaded from `<run>/models/` as the
+runner saved it (`--model` where several configurations of the agent could have played it), given
+those settings, and runs the episode
 alone (an episode's actions do not depend on its batch: docs/protocols.md), so its summary must
 equal the record's; the script says whether it does. Printed per step: the action, the ego's speed,
 the speed limit, the progress along the route, the time headway and the chosen observation
@@ -15,6 +18,7 @@ features (normalised as the agent sees them; `sim.observation.feature_names`).
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +28,7 @@ from gymnasium.vector import SyncVectorEnv
 import mtsafe_bench.eval.evaluation as evaluation
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
-from mtsafe_bench.eval.results import read_results
+from mtsafe_bench.eval.results import model_id, read_results
 from mtsafe_bench.eval.runner import task_contexts
 from mtsafe_bench.eval.selection import load_agent
 from mtsafe_bench.sim.env import SafeDrivingEnv
@@ -45,7 +49,7 @@ class RecordingVectorEnv(SyncVectorEnv):
 
 
 def find_record(run: Path, protocol: str, agent: str, task: str, seed: int, episode: int, threshold: float) -> dict:
-    for record in read_results(sorted((run / "results" / protocol).glob(f"{agent}-*.jsonl"))):
+    for record in read_results(sorted((run / "results" / protocol).glob("*.jsonl"))):
         if (record["agent"], record["task"], record["seed"], record["episode"], float(record["threshold"])) == \
                 (agent, task, seed, episode, threshold):
             return record
@@ -53,29 +57,43 @@ def find_record(run: Path, protocol: str, agent: str, task: str, seed: int, epis
                      f"{threshold:g} under {run}")
 
 
+def find_model(run: Path, agent: str, split: str, seed: int, record: dict) -> Path:
+    """The model that played `record`: the one its `model_id` names, else the only model of the agent
+    and seed under `<run>/models/` (configurations of one agent, e.g. p_beta's, each have their own)."""
+    pattern = re.compile(rf"{re.escape(agent.replace(':', '.'))}-[0-9a-f]{{16}}")
+    candidates = [path for path in sorted((run / "models").glob(f"*/{split}-s{seed}/model"))
+                  if pattern.fullmatch(path.parent.parent.name)]
+    if "model_id" in record:
+        candidates = [path for path in candidates if model_id(path) == record["model_id"]]
+    if len(candidates) != 1:
+        raise SystemExit(f"{len(candidates)} trained models of {agent} seed {seed} under {run / 'models'} could have "
+                         f"played this episode; name one with --model")
+    return candidates[0]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, required=True)
-    parser.add_argument("--agent", required=True)
+    parser.add_argument("--agent", required=True, help="the agent's label in the records, e.g. cdcp or "
+                        "'cdcp[keep_conditions=0.2]'")
     parser.add_argument("--task", required=True)
     parser.add_argument("--episode", type=int, required=True)
     parser.add_argument("--protocol", default="standard")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threshold", type=float, default=25.0)
     parser.add_argument("--features", default="give_way_distance,conflict_time,path_gap,crossing_gap")
+    parser.add_argument("--model", type=Path, help="the trained model file, where the run holds several")
     args = parser.parse_args()
     torch.set_num_threads(1)  # as the evaluation workers
 
     record = find_record(args.run, args.protocol, args.agent, args.task, args.seed, args.episode, args.threshold)
     protocol = get_protocol(args.protocol)
-    models = sorted((args.run / "models").glob(f"{args.agent}-*/{protocol.train_split}-s{args.seed}/model"))
-    if len(models) != 1:
-        raise SystemExit(f"expected one trained {args.agent} seed {args.seed} under {args.run / 'models'}, "
-                         f"found {len(models)}")
+    name = args.agent.split("[")[0]  # a label such as cdcp[keep_conditions=0.2] is a configuration of cdcp
+    model = args.model or find_model(args.run, name, protocol.train_split, args.seed, record)
     step = record.get("snapshot_step")
-    snapshot = None if step is None else models[0].parent / "snapshots" / f"{int(step):08d}.pt"
-    agent = load_agent(get_agent(args.agent).cls, models[0], snapshot if snapshot and snapshot.exists() else None)
-    agent.name = args.agent
+    snapshot = None if step is None else model.parent / "snapshots" / f"{int(step):08d}.pt"
+    agent = load_agent(get_agent(name).cls, model, snapshot if snapshot and snapshot.exists() else None)
+    agent.name = name
     agent.config.update(record.get("tuned") or {})
 
     evaluation.SyncVectorEnv = RecordingVectorEnv
