@@ -242,7 +242,7 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             _data_folder()
     if args.dry_run:
         from mtsafe_bench.eval.results import cpu_model, read_results
-        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs, job_family, machine_factor
+        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs, job_factor, machine_factor
 
         jobs_log = read_results(root / JOB_LOG)
         done = finished_jobs(jobs, args.preset, jobs_log)
@@ -254,7 +254,7 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             if job.label in done:
                 print(f"{job.label:42s} finished{'':37s}for {used}")
                 continue
-            own = machine_factor(jobs_log, cpu_model(), job_family(job.label))[0]
+            own = job_factor(jobs_log, job.label)
             cost = {k: v * own for k, v in estimate_seconds(job, args.preset, root, lengths).items()}
             total = {k: total[k] + cost[k] for k in total}
             print(f"{job.label:42s} train ~{cost['train_s'] / 60:6.1f} min  evaluate ~{cost['eval_s'] / 60:6.1f} min"

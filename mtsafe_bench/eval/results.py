@@ -132,11 +132,14 @@ def set_aside(path: Path, stale: Callable[[dict[str, Any]], bool], archive: Path
                 record = json.loads(line)
             except json.JSONDecodeError:
                 record = None
-            (moved if isinstance(record, dict) and stale(record) else kept).append(line)
+            if isinstance(record, dict) and stale(record):
+                moved.append(record)
+            else:
+                kept.append(line)
         if not moved:
             return 0
-        for line in moved:
-            append_result(archive, json.loads(line))
+        for record in moved:
+            append_result(archive, record)
         atomic_write(Path(path), lambda handle: handle.write(b"".join(kept)))
         return len(moved)
     finally:

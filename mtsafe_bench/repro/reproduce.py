@@ -238,6 +238,13 @@ def machine_factor(jobs_log: Sequence[dict[str, Any]], machine: str, family: str
     return sum(j["seconds"] for j in chosen) / sum(j["estimate_s"] for j in chosen), len(chosen)
 
 
+def job_factor(jobs_log: Sequence[dict[str, Any]], label: str) -> float:
+    """`machine_factor` of this CPU for the job `label`'s agent class: what its estimate is scaled by."""
+    from mtsafe_bench.eval.results import cpu_model
+
+    return machine_factor(jobs_log, cpu_model(), job_family(label))[0]
+
+
 def job_family(label: str) -> str:
     """The agent class of a job label (`cdcp-nocost[...] s1 (seen tasks)` -> CDCPAgent)."""
     from mtsafe_bench.eval.agent import AgentError
@@ -326,7 +333,7 @@ def reproduce(preset: str, root: Path, workers: int = 2, backend: str = "local",
     lengths = episode_lengths(Path(root))
     estimates = {job.label: sum(estimate_seconds(job, preset, Path(root), lengths).values()) for job in jobs}
     jobs_log = read_results(Path(root) / JOB_LOG)
-    factors = {job.label: machine_factor(jobs_log, cpu_model(), job_family(job.label))[0] for job in jobs}
+    factors = {job.label: job_factor(jobs_log, job.label) for job in jobs}
     budget = TimeBudget.start(hours, estimates, finished_jobs(jobs, preset, jobs_log), factors)
     bar = tqdm(total=len(jobs), desc=f"reproduce {preset}", unit="job")
     done: list[dict] = []

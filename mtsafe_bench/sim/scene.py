@@ -21,6 +21,7 @@ from mtsafe_bench.sim.lanes import Ghost, LaneTraffic, lane_traffic
 from mtsafe_bench.sim.observation import LOOKAHEAD, Others, build_observation
 from mtsafe_bench.sim.portable import arctan2
 from mtsafe_bench.sim.route import RouteState
+from mtsafe_bench.sim.traffic import route_table
 
 
 @dataclass(frozen=True)
@@ -89,10 +90,7 @@ def compiled_scene(env, arrays) -> Scene:
                              for e in vehicles + env.road.objects], dtype=np.float64).reshape(-1, 6)
     positions, headings, speeds = entities[:, :2].copy(), entities[:, 2].copy(), entities[:, 3].copy()
     lengths, widths = entities[:, 4].copy(), entities[:, 5].copy()
-    start, rows = [0], []
-    for v in vehicles:
-        rows += v.route_rows(arrays)
-        start.append(len(rows))
+    start, rows = route_table(arrays, vehicles)  # every one traffic: `compiled_vehicles` checked the classes
     ego_state = np.array([ego.position[0], ego.position[1], ego.heading, ego.speed, ego.LENGTH, ego.WIDTH])
     lane_rows = tracker.lane_rows(arrays.table)
     centres = tracker.lane_centres(arrays.table)[tracker.road_index]
@@ -101,8 +99,7 @@ def compiled_scene(env, arrays) -> Scene:
         arrays.table.rows, lane_rows, tracker.offsets, tracker.nominal, tracker.road_index,
         tracker.sample_progress, tracker.sample_points, tracker.sample_normals, tracker.sample_headings,
         tracker.sample_limits, tracker.give_way_starts, tracker.give_way_ends, tracker.length, ego_state, positions,
-        headings, lengths, widths, speeds, len(vehicles), np.array(start, dtype=np.int64),
-        np.array(rows, dtype=np.int64), lanes.CROSSING_TIMES, CONFLICT_TIMES, LOOKAHEAD,
+        headings, lengths, widths, speeds, len(vehicles), start, rows, lanes.CROSSING_TIMES, CONFLICT_TIMES, LOOKAHEAD,
         int(env.config["observed_vehicles"]), PARAMS, phases)
     n = numbers.tolist()
     tracker.road_index = int(n[kernel.ROAD_INDEX])

@@ -216,16 +216,25 @@ def predicted_arrays(vehicles: list, times: np.ndarray) -> tuple[np.ndarray, np.
     return route_predictions(arrays, vehicles, times)
 
 
+def route_table(arrays: RoadArrays, vehicles: list, lanes: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Every traffic vehicle's route as lane rows (`route_rows`; none for any other vehicle, the
+    ego), concatenated, and where each vehicle's begin (vehicles + 1 offsets): the route arguments
+    of `sim.core.regulation.predict` and of the scene kernel. `lanes`: per vehicle, the lane row
+    held arrays put it on, newer than its object's."""
+    start, rows = [0], []
+    for i, vehicle in enumerate(vehicles):
+        if type(vehicle) is TrafficVehicle:
+            rows += vehicle.route_rows(arrays, None if lanes is None else arrays.table.keys[lanes[i]])
+        start.append(len(rows))
+    return np.array(start, dtype=np.int64), np.array(rows, dtype=np.int64)
+
+
 def route_predictions(arrays: RoadArrays, vehicles: list, times: np.ndarray) -> tuple[np.ndarray, ...]:
     """(x, y, heading), each (vehicles, times), of `sim.core.regulation.predict`: a traffic vehicle
-    along its route's lanes (`route_rows`), any other (the ego) in a straight line."""
-    start, lanes = [0], []
-    for vehicle in vehicles:
-        lanes += vehicle.route_rows(arrays) if type(vehicle) is TrafficVehicle else []
-        start.append(len(lanes))
+    along its route's lanes (`route_table`), any other (the ego) in a straight line."""
+    start, rows = route_table(arrays, vehicles)
     state = np.array([[v.position[0], v.position[1], v.heading, v.speed] for v in vehicles], dtype=np.float64)
-    return predict(arrays.table.rows, np.array(start, dtype=np.int64), np.array(lanes, dtype=np.int64),
-                   state.reshape(-1, 4), np.asarray(times, dtype=np.float64))
+    return predict(arrays.table.rows, start, rows, state.reshape(-1, 4), np.asarray(times, dtype=np.float64))
 
 
 class EgoVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, Vehicle):
@@ -559,15 +568,11 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         stale, vehicles, lanes, slots = self._stale, held.vehicles, held.lanes.tolist(), held.slots
         self._release_yielders(vehicles, lambda i, v: held.set_target_speed(i, slots[i],
                                                                              arrays.lanes[lanes[i]].speed_limit))
-        start, rows = [0], []
-        for i, v in enumerate(vehicles):
-            rows += v.route_rows(arrays, arrays.table.keys[lanes[i]]) if slots[i] >= 0 else []
-            start.append(len(rows))
+        start, rows = route_table(arrays, vehicles, lanes)
         gives_way = yielding_vehicles(
             arrays.table.rows, self.junction_rows(arrays), np.ascontiguousarray(held.state[:, :4]),
             held.body[:len(vehicles), 4].copy(), held.body[:len(vehicles), 5].copy(), held.lanes,
-            np.array(slots) < 0, np.array(start, dtype=np.int64),
-            np.array(rows, dtype=np.int64), np.arange(0.25, 3, 0.25), self.PREDICTION_HORIZON)
+            np.array(slots) < 0, start, rows, np.arange(0.25, 3, 0.25), self.PREDICTION_HORIZON)
         for i in np.flatnonzero(gives_way).tolist():
             if slots[i] >= 0:  # a traffic car (the ego is the only other vehicle the kernels know)
                 self._stop_to_yield(vehicles[i], lambda i=i: held.set_target_speed(i, slots[i], 0))
