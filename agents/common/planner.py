@@ -95,7 +95,11 @@ CPU_SIZES: dict[str, Any] = dict(width=128, layers=3, inner=512, dropout=0.0, di
                                  # DDIM from x_K = 0, deterministic: sampling the behaviour drivers' action
                                  # noise too, CDCP failed 22-41% of its design episodes, from 0 6-30%
                                  # (docs/agents.md, "Deterministic sampling"); evaluation-only as well
-                                 initial_scale=0.0)
+                                 initial_scale=0.0,
+                                 # two actions of each plan before replanning: half the evaluation's denoising, no
+                                 # worse on 54 validation episodes of CDCP (failed 7 against 9, arrived 41
+                                 # against 39; docs/agents.md, "Action chunking"); evaluation-only
+                                 replan_every=2)
 QUICK_SIZES = {**CPU_SIZES, **dict(width=64, layers=2, inner=256, prompt_pairs=4, batch_per_task=8, steps=1500,
                                    checkpoint_every=500, sampling_steps=3, ema_decay=0.99)}
 TINY_SIZES = {**QUICK_SIZES, **dict(width=32, layers=1, inner=64, diffusion_steps=20, horizon=4, prompt_pairs=3,
@@ -130,10 +134,9 @@ class DiffusionPlanner(TorchAgent):
     @classmethod
     def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
         """The guidance weight (CDCP's kappa, CFG's w) at 3/4, 1 and 5/4 of the preset's, times the
-        test-time R and C (tied) at 1 and 2 times the preset's, at most 1: the same six for every
-        planner (`mtsafe_bench.eval.tuning`)."""
-        return scaled_grid(config, {"guidance_scale": (0.75, 1.0, 1.25), ("eta_reward", "eta_cost"): (1.0, 2.0)},
-                           cap={"eta_reward": 1.0, "eta_cost": 1.0})
+        test-time R and C (tied) at 1 and 1/2 of the preset's: the same six for every planner
+        (`mtsafe_bench.eval.tuning`). Not 2x: at 0.6 CDCP failed 26 of 27 tuning episodes."""
+        return scaled_grid(config, {"guidance_scale": (0.75, 1.0, 1.25), ("eta_reward", "eta_cost"): (1.0, 0.5)})
 
     # -- hooks ------------------------------------------------------------------------------------
     def guidance(self) -> Guidance:

@@ -216,10 +216,10 @@ DEFAULT_STEP_SECONDS = 0.05
 # evaluation time over their episodes' steps): CDCP 6.9 ms at 5 DDIM steps per action (3 guidance
 # branches each, on batches of up to 270 episodes x 3 rows; the environments ~1 ms of it), MTCDT 2.4 ms,
 # MTCOptiDICE 1.2 ms (an MLP: the environments' own cost). The planners now take 10 DDIM steps and
-# embed their context once per action: 2.0x the denoising, less 15% (docs/performance.md), ~11.5 ms.
-# CMTDiff and CMTDD run CDCP's denoiser.
+# embed their context once per action: 2.0x the denoising, less 15% (docs/performance.md), ~11.5 ms; and
+# replan every second step (`replan_every` 2): half, ~5.8 ms. CMTDiff and CMTDD run CDCP's denoiser.
 EPISODE_STEPS = 400
-EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0115, "CMTDiffAgent": 0.0115, "CMTDDAgent": 0.0115,
+EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0058, "CMTDiffAgent": 0.0058, "CMTDDAgent": 0.0058,
                                        "MTCDTAgent": 0.0025}
 DEFAULT_EVAL_STEP_SECONDS = 0.0013
 
