@@ -166,12 +166,41 @@ def test_the_estimate_takes_the_episode_lengths_a_run_has_measured(tmp_path):
     assert own == pytest.approx(default * 200 / EPISODE_STEPS)
 
 
+def test_the_estimate_counts_only_the_episodes_a_run_has_not_recorded(tmp_path):
+    """A resumed job costs what is left: its own protocol's records and those another protocol ran
+    with the same model and settings (Table III's threshold 25 repeats Tables I-II's) come off."""
+    from mtsafe_bench.eval.results import append_result
+    from mtsafe_bench.repro.reproduce import estimate_seconds, job_plan
+
+    job = next(j for j in plan_jobs("cpu") if j.label == "mtcdt s0")
+    plans = {protocol: job_plan(job.agent, dict(job.config), protocol, "cpu", tmp_path)
+             for _, protocol in job.evaluations}
+    assert set(plans) == {"standard", "thresholds"}
+
+    def left() -> float:
+        return estimate_seconds(job, "cpu", tmp_path)["eval_s"]
+
+    full = left()
+    record = {"agent": "mtcdt", "preset": "cpu", "seed": 0, "task": "EasyMean", "threshold": 25.0}
+    append_result(plans["standard"].results_path, {**record, "episode": 0})
+    one = full - left()
+    assert one > 0
+    for e in range(1, 4):
+        append_result(plans["standard"].results_path, {**record, "episode": e})
+    append_result(plans["standard"].results_path, {**record, "episode": 0, "seed": 1})  # another seed's
+    assert left() == pytest.approx(full - 4 * one)
+    append_result(plans["thresholds"].results_path, {**record, "episode": 0})  # the same episode: counted once
+    append_result(plans["thresholds"].results_path, {**record, "episode": 5, "threshold": 0.0})
+    assert left() == pytest.approx(full - 5 * one)
+
+
 def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
     from mtsafe_bench.repro.reproduce import machine_factor, machines_line
 
     log = [{"job": "cdcp s0", "seconds": 300.0, "estimate_s": 100.0, "machine": "Slow CPU"},
            {"job": "mtcpq s0", "seconds": 100.0, "estimate_s": 100.0, "machine": "Slow CPU"},
-           {"job": "cdcp s1", "seconds": 50.0, "estimate_s": 100.0, "machine": "Fast CPU"},
+           {"job": "cdcp s1", "seconds": 500.0, "estimate_s": 1000.0, "machine": "Fast CPU"},
+           {"job": "cdcp s3", "seconds": 3.0, "estimate_s": 2000.0, "machine": "Fast CPU"},  # found done: ignored
            {"job": "cdcp s2", "seconds": 999.0}]  # logged before machines were: counted by neither
     assert machine_factor(log, "Slow CPU") == (2.0, 2)
     assert machine_factor(log, "Slow CPU", "CDCPAgent") == (3.0, 1)  # the class's own jobs where it has some
@@ -180,7 +209,7 @@ def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
                           "Fast CPU", "CDCPAgent") == (0.5, 1)
     assert machine_factor(log, "Fast CPU") == (0.5, 1)
     assert machine_factor(log, "Other CPU") == (1.0, 0)
-    assert machines_line(log) == "Fast CPU (1 job), Slow CPU (2 jobs), an unrecorded CPU (1 job)"
+    assert machines_line(log) == "Fast CPU (2 jobs), Slow CPU (2 jobs), an unrecorded CPU (1 job)"
 
 
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):

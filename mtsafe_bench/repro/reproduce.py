@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mtsafe_bench.eval.protocols import get_protocol, get_run_preset
+from mtsafe_bench.eval.protocols import PROTOCOLS, get_protocol, get_run_preset
 from mtsafe_bench.repro.experiments import EXPERIMENTS, P_BETAS, TABLE_AGENTS, Experiment  # noqa: F401  (re-exported)
 
 if TYPE_CHECKING:
@@ -170,9 +170,11 @@ def episode_lengths(root: Path) -> dict[str, float]:
 def estimate_seconds(job: Job, preset: str, root: Path | None = None,
                      lengths: dict[str, float] | None = None) -> dict[str, float]:
     """A rough cost of a job: training steps x the agent's measured seconds per step (none when its
-    model is already trained under `root`), evaluation episodes x steps per episode (the mean of its
-    configuration's, else its label's, else its class's finished episodes in `lengths`, else
-    EPISODE_STEPS) x the class's seconds per environment step (docs/performance.md)."""
+    model is already trained under `root`, the steps after its last snapshot when training stopped
+    part-way), and the evaluation episodes not yet recorded under `root` (`recorded_episodes`) x
+    steps per episode (the mean of its configuration's, else its label's, else its class's finished
+    episodes in `lengths`, else EPISODE_STEPS) x the class's seconds per environment step
+    (docs/performance.md)."""
     run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
     plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], preset, None if root is None else Path(root))
     config = plan.config
@@ -180,16 +182,20 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None,
     training = float(config.get("steps", 0) or 0) * step_seconds
     if root is not None and (plan.model_dir(job.seed) / "model").exists():
         training = 0.0
+    elif root is not None and (done := [int(p.stem) for p in (plan.model_dir(job.seed) / "snapshots").glob("*.pt")
+                                        if p.stem.isdigit()]):
+        training *= max(1.0 - max(done) / max(float(config.get("steps", 0) or 0), 1.0), 0.0)  # resumes there
     distinct: set[tuple] = set()  # a protocol's results are shared, and so are one model's equal episodes
     for protocol_name, per_task in protocol_episodes(job, preset).items():  # (runner.reuse_shared_episodes)
         protocol = get_protocol(protocol_name)
         distinct |= {(protocol_name if protocol.is_fewshot(task) else "", task, float(t), e)
                      for task in protocol.eval_tasks for t in protocol.thresholds for e in range(per_task)}
-    episodes = len(distinct)
+    recorded = (set(), 0, 0) if root is None else recorded_episodes(job, preset, Path(root))
+    episodes = len(distinct - recorded[0])
     points = min(run_preset.curve_points, 1 + int(config.get("steps", 0) // max(config.get("checkpoint_every", 1), 1)))
-    episodes += points * 9 * run_preset.curve_episodes
+    episodes += max(points * 9 * run_preset.curve_episodes - recorded[1], 0)
     seen = [t for t in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(t)]
-    episodes += len(plan.tuning_grid) * len(seen) * run_preset.tuning_episodes  # the tuning step
+    episodes += max(len(plan.tuning_grid) * len(seen) * run_preset.tuning_episodes - recorded[2], 0)  # tuning
     lengths = lengths or {}
     measured = lengths.get(f"hash:{plan.config_hash}",
                            lengths.get(plan.label, lengths.get(plan.entry.cls.__name__, EPISODE_STEPS)))
@@ -197,6 +203,33 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None,
     step_cost = EVAL_STEP_SECONDS.get(plan.entry.cls.__name__, DEFAULT_EVAL_STEP_SECONDS)
     evaluation = episodes * steps_per_episode * step_cost
     return {"train_s": training, "eval_s": evaluation}
+
+
+def recorded_episodes(job: Job, preset: str, root: Path) -> tuple[set[tuple], int, int]:
+    """What of the job's evaluation is already under `root`: its reported episodes, keyed as
+    `estimate_seconds` counts them (a protocol's own file, or another's with the same model and
+    settings: `runner.reuse_shared_episodes`), and how many training-curve and tuning episodes its
+    seed has. A resumed job costs only what is left."""
+    from mtsafe_bench.eval.results import read_results
+
+    reported: set[tuple] = set()
+    curves = tuning = 0
+    for protocol_name in protocol_episodes(job, preset):
+        plan = job_plan(job.agent, dict(job.config), protocol_name, preset, root)
+        for path in sorted((root / "results").glob(f"*/{plan.tag}.jsonl")):
+            if path.parent.name not in PROTOCOLS:  # the curves folder
+                continue
+            for record in read_results(path):
+                if record.get("seed") != job.seed or record.get("preset") != plan.preset.name:
+                    continue
+                fewshot = plan.protocol.is_fewshot(record["task"])
+                if fewshot and path != plan.results_path:
+                    continue  # a few-shot context is its protocol's own
+                reported.add((protocol_name if fewshot else "", record["task"], float(record["threshold"]),
+                              record["episode"]))
+        curves = max(curves, sum(r.get("seed") == job.seed for r in read_results(plan.curves_path)))
+        tuning = max(tuning, sum(r.get("seed") == job.seed for r in read_results(plan.tuning_path)))
+    return reported, curves, tuning
 
 
 # Seconds per training step with one torch thread while a second job runs on the other core, from
@@ -224,13 +257,19 @@ EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0058, "CMTDiffAgent": 0.00
 DEFAULT_EVAL_STEP_SECONDS = 0.0013
 
 
+# A job that took less found its work done (a resumed run; logs before `recorded_episodes` estimated
+# such a job in full): it says nothing about the machine's speed.
+WORKED_SECONDS = 60.0
+
+
 def machine_factor(jobs_log: Sequence[dict[str, Any]], machine: str, family: str | None = None) -> tuple[float, int]:
     """How long the finished jobs on this CPU model took against their estimates (their seconds over
     their estimated seconds, summed), and how many there were; (1.0, 0) when none logged both. With
     `family` (an agent class), its own jobs' where it has any: a planner's time is mostly torch's,
     a task-ID baseline's mostly the simulator's, and a CPU may be slower at one than the other. The
     step times the estimates use were measured on one machine (docs/performance.md)."""
-    timed = [j for j in jobs_log if j.get("machine") == machine and (j.get("estimate_s") or 0) > 0 and "seconds" in j]
+    timed = [j for j in jobs_log if j.get("machine") == machine and (j.get("estimate_s") or 0) > 0
+             and j.get("seconds", 0) >= WORKED_SECONDS]
     own = [j for j in timed if family is not None and job_family(j["job"]) == family]
     chosen = own or timed
     if not chosen:
