@@ -192,6 +192,11 @@ def test_the_estimate_counts_only_the_episodes_a_run_has_not_recorded(tmp_path):
     append_result(plans["thresholds"].results_path, {**record, "episode": 0})  # the same episode: counted once
     append_result(plans["thresholds"].results_path, {**record, "episode": 5, "threshold": 0.0})
     assert left() == pytest.approx(full - 5 * one)
+    tuning = {**record, "episode": 2000}
+    append_result(plans["standard"].tuning_path, {**tuning, "setting": {"target_return_factor": 9.0}})  # off the grid
+    assert left() == pytest.approx(full - 5 * one)
+    append_result(plans["standard"].tuning_path, {**tuning, "setting": plans["standard"].tuning_grid[1]})
+    assert left() == pytest.approx(full - 6 * one)
 
 
 def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():

@@ -208,9 +208,10 @@ def estimate_seconds(job: Job, preset: str, root: Path | None = None,
 def recorded_episodes(job: Job, preset: str, root: Path) -> tuple[set[tuple], int, int]:
     """What of the job's evaluation is already under `root`: its reported episodes, keyed as
     `estimate_seconds` counts them (a protocol's own file, or another's with the same model and
-    settings: `runner.reuse_shared_episodes`), and how many training-curve and tuning episodes its
-    seed has. A resumed job costs only what is left."""
+    settings: `runner.reuse_shared_episodes`), and how many training-curve and tuning episodes (of
+    the current grid's candidates) its seed has. A resumed job costs only what is left."""
     from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.eval.tuning import setting_key
 
     reported: set[tuple] = set()
     curves = tuning = 0
@@ -228,7 +229,9 @@ def recorded_episodes(job: Job, preset: str, root: Path) -> tuple[set[tuple], in
                 reported.add((protocol_name if fewshot else "", record["task"], float(record["threshold"]),
                               record["episode"]))
         curves = max(curves, sum(r.get("seed") == job.seed for r in read_results(plan.curves_path)))
-        tuning = max(tuning, sum(r.get("seed") == job.seed for r in read_results(plan.tuning_path)))
+        grid = {setting_key(setting) for setting in plan.tuning_grid}  # a former grid's candidates stay on disk
+        tuning = max(tuning, sum(r.get("seed") == job.seed and setting_key(r.get("setting", {})) in grid
+                                 for r in read_results(plan.tuning_path)))
     return reported, curves, tuning
 
 
