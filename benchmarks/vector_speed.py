@@ -43,18 +43,25 @@ def time_vector(task: str, size: int, calls: int, policy: str) -> tuple[float, f
             chosen[i] = drivers[i].act(scenes[i])
         return chosen
 
-    for _ in range(5):  # warm up: numba's cached kernels load on the first step
-        _, _, terminated, truncated, _ = env.step(actions())
-        done = terminated | truncated
-    counts, ended, elapsed = [], 0, 0.0
-    for _ in range(calls):
+    def step() -> tuple[float, dict]:
+        """One timed call: the drivers act outside the timing, and a scene that ended is reset by
+        the call, its driver beforehand."""
+        nonlocal done
         chosen = actions()
         for i in np.flatnonzero(done):
             drivers[i].reset()
         start = time.perf_counter()
         _, _, terminated, truncated, infos = env.step(chosen)
-        elapsed += time.perf_counter() - start
+        seconds = time.perf_counter() - start
         done = terminated | truncated
+        return seconds, infos
+
+    for _ in range(5):  # warm up: numba's cached kernels load on the first step
+        step()
+    counts, ended, elapsed = [], 0, 0.0
+    for _ in range(calls):
+        seconds, infos = step()
+        elapsed += seconds
         counts.append(float(np.mean(infos["vehicles"])))
         ended += int(np.sum(done))
     return size * calls / elapsed, float(np.mean(counts)), size * calls / max(ended, 1)
