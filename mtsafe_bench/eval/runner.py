@@ -18,7 +18,7 @@ episodes are all finished is left as it is: one model played them.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -385,24 +385,34 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple],
     prompts, so Table III's threshold-25 episodes repeat Tables I-II's. Few-shot contexts are never
     shared, nor another model's (`belongs`). The copy names its source (`reused_from`); returns the keys
     copied."""
-    from mtsafe_bench.eval.results import episode_key, read_results
+    from mtsafe_bench.eval.results import episode_key
 
     wanted = {(task, float(t), seed, e) for task in plan.protocol.eval_tasks if not plan.protocol.is_fewshot(task)
               for t in plan.protocol.thresholds for seed in seeds for e in range(plan.episodes)} - done
     copied: set[tuple] = set()
-    for path in sorted((plan.root / "results").glob(f"*/{plan.tag}.jsonl")):
-        source = PROTOCOLS.get(path.parent.name)  # None: the curves folder
-        if path == plan.results_path or source is None or not wanted:
-            continue
-        for record in read_results(path):
-            key = episode_key(record)
-            if (key in wanted and record.get("preset") == plan.preset.name and "train_step" not in record
-                    and not source.is_fewshot(record["task"]) and belongs(record)):
-                append_result(plan.results_path, {**record, "protocol": plan.protocol.name,
-                                                  "reused_from": source.name}, EPISODE_KEY)
-                wanted.discard(key)
-                copied.add(key)
+    for source, _, record in tagged_records(plan, own=False):
+        if not wanted:
+            break
+        key = episode_key(record)
+        if (key in wanted and record.get("preset") == plan.preset.name
+                and "train_step" not in record and not source.is_fewshot(record["task"]) and belongs(record)):
+            append_result(plan.results_path, {**record, "protocol": plan.protocol.name,
+                                              "reused_from": source.name}, EPISODE_KEY)
+            wanted.discard(key)
+            copied.add(key)
     return copied
+
+
+def tagged_records(plan: RunPlan, own: bool = True) -> Iterator[tuple[Protocol, Path, dict[str, Any]]]:
+    """(protocol, file, record) of every protocol's results with `plan`'s tag (the same model and
+    evaluation settings), `plan`'s own file too with `own`: the episodes protocols may share."""
+    from mtsafe_bench.eval.results import read_results
+
+    for path in sorted((plan.root / "results").glob(f"*/{plan.tag}.jsonl")):
+        source = PROTOCOLS.get(path.parent.name)
+        if source is not None and (own or path != plan.results_path):  # None: the curves folder
+            for record in read_results(path):
+                yield source, path, record
 
 
 def selected_snapshot(plan: RunPlan, seed: int, model: Path, contexts: dict[str, TaskContext],

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mtsafe_bench.eval.protocols import PROTOCOLS, get_protocol, get_run_preset
+from mtsafe_bench.eval.protocols import get_protocol, get_run_preset
 from mtsafe_bench.repro.experiments import EXPERIMENTS, P_BETAS, TABLE_AGENTS, Experiment  # noqa: F401  (re-exported)
 
 if TYPE_CHECKING:
@@ -211,23 +211,21 @@ def recorded_episodes(job: Job, preset: str, root: Path) -> tuple[set[tuple], in
     settings: `runner.reuse_shared_episodes`), and how many training-curve and tuning episodes (of
     the current grid's candidates) its seed has. A resumed job costs only what is left."""
     from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.eval.runner import tagged_records
     from mtsafe_bench.eval.tuning import setting_key
 
     reported: set[tuple] = set()
     curves = tuning = 0
     for protocol_name in protocol_episodes(job, preset):
         plan = job_plan(job.agent, dict(job.config), protocol_name, preset, root)
-        for path in sorted((root / "results").glob(f"*/{plan.tag}.jsonl")):
-            if path.parent.name not in PROTOCOLS:  # the curves folder
+        for _, path, record in tagged_records(plan):
+            if record.get("seed") != job.seed or record.get("preset") != plan.preset.name:
                 continue
-            for record in read_results(path):
-                if record.get("seed") != job.seed or record.get("preset") != plan.preset.name:
-                    continue
-                fewshot = plan.protocol.is_fewshot(record["task"])
-                if fewshot and path != plan.results_path:
-                    continue  # a few-shot context is its protocol's own
-                reported.add((protocol_name if fewshot else "", record["task"], float(record["threshold"]),
-                              record["episode"]))
+            fewshot = plan.protocol.is_fewshot(record["task"])
+            if fewshot and path != plan.results_path:
+                continue  # a few-shot context is its protocol's own
+            reported.add((protocol_name if fewshot else "", record["task"], float(record["threshold"]),
+                          record["episode"]))
         curves = max(curves, sum(r.get("seed") == job.seed for r in read_results(plan.curves_path)))
         grid = {setting_key(setting) for setting in plan.tuning_grid}  # a former grid's candidates stay on disk
         tuning = max(tuning, sum(r.get("seed") == job.seed and setting_key(r.get("setting", {})) in grid

@@ -90,7 +90,7 @@ def compiled_scene(env, arrays) -> Scene:
                              for e in vehicles + env.road.objects], dtype=np.float64).reshape(-1, 6)
     positions, headings, speeds = entities[:, :2].copy(), entities[:, 2].copy(), entities[:, 3].copy()
     lengths, widths = entities[:, 4].copy(), entities[:, 5].copy()
-    start, rows = route_table(arrays, vehicles)  # every one traffic: `compiled_vehicles` checked the classes
+    start, rows = route_table(arrays, vehicles)  # all traffic cars: `compiled_vehicles` checked their classes
     ego_state = np.array([ego.position[0], ego.position[1], ego.heading, ego.speed, ego.LENGTH, ego.WIDTH])
     lane_rows = tracker.lane_rows(arrays.table)
     centres = tracker.lane_centres(arrays.table)[tracker.road_index]
