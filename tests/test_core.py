@@ -481,3 +481,36 @@ def test_the_compiled_route_samples_are_the_lane_objects(task, monkeypatch):
             tracker._sample()
         for name, values in compiled.items():
             assert np.array_equal(getattr(tracker, name), values), name
+
+
+@pytest.mark.parametrize("task", ["MediumDense", "HardDense"])
+def test_the_compiled_route_table_is_every_cars_route_lanes(task, monkeypatch):
+    """`TrafficArrays.route_table` (one compiled call on routes kept up to date through the road
+    following, which pops them) gives the rows of every traffic car's `route_lanes` on its held lane,
+    wherever the right of way and the scene ask for it."""
+    from mtsafe_bench.sim.drivers import AGGRESSIVE, CAUTIOUS
+    from mtsafe_bench.sim.traffic import route_table
+    from mtsafe_bench.sim.traffic_arrays import TrafficArrays
+
+    compiled, follow_road, calls, followed = TrafficArrays.route_table, TrafficArrays.follow_road, [], []
+
+    def checked(self, arrays):
+        start, rows = compiled(self, arrays)
+        expected_start, expected_rows = route_table(arrays, self.vehicles, self.lanes.tolist())
+        np.testing.assert_array_equal(start, expected_start)
+        np.testing.assert_array_equal(rows, expected_rows)
+        calls.append(len(rows))
+        return start, rows
+
+    monkeypatch.setattr(TrafficArrays, "route_table", checked)
+    monkeypatch.setattr(TrafficArrays, "follow_road",
+                        lambda self, *args: followed.append(1) or follow_road(self, *args))
+    for seed, style in ((0, CAUTIOUS), (1, AGGRESSIVE)):
+        env = gym.make(f"mtsafe_bench/{task}-v0").unwrapped
+        env.reset(seed=seed)
+        driver = RuleBasedDriver(style, seed=seed)
+        for _ in range(120):
+            _, _, terminated, truncated, _ = env.step(driver.act(env))
+            if terminated or truncated:
+                break
+    assert len(calls) > 100 and len(followed) > 10

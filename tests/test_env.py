@@ -232,3 +232,30 @@ def test_vectorised_neighbour_search_matches_highway_env(name):
                 assert road.neighbour_vehicles(v, lane_index) == Road.neighbour_vehicles(road, v, lane_index)
                 checked += 1
     assert checked > 100
+
+
+def test_towing_that_watches_only_the_cars_that_may_go_changes_no_bit(monkeypatch):
+    """`_manage_traffic` looks only at the crashed, slow, leaving or clocked cars where the road's
+    arrays equal the objects: the episodes (wrecks and stuck cars towed, cars leaving the map, new
+    ones fed in clear of the others) are those of looking at every car's object."""
+    from mtsafe_bench.sim.drivers import AGGRESSIVE, RuleBasedDriver
+    from mtsafe_bench.sim.traffic import SpatialRoad
+
+    def episode():
+        env = SafeDrivingEnv("MediumDense")
+        env.reset(seed=2)
+        driver, out, towed = RuleBasedDriver(AGGRESSIVE, seed=2), [], 0
+        for _ in range(150):
+            before = set(map(id, env.road.vehicles))
+            obs, reward, terminated, truncated, info = env.step(driver.act(env))
+            towed += len(before - set(map(id, env.road.vehicles)))
+            out.append((obs.tobytes(), reward, info["cost"], info["vehicles"],
+                        [(v.crash_time, v.stopped_time) for v in env.road.vehicles if v is not env.vehicle]))
+            if terminated or truncated:
+                break
+        return out, towed
+
+    watched, towed = episode()
+    monkeypatch.setattr(SpatialRoad, "current_arrays", lambda road: None)
+    assert episode() == (watched, towed)
+    assert towed >= 3

@@ -107,9 +107,10 @@ def test_the_env_computes_the_compiled_scene_and_the_objects_simulation_the_refe
 
 
 def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(monkeypatch):
-    """The scene takes the other vehicles from the road's held arrays where they still equal the
-    objects (`SpatialRoad.current_bodies`): the same bits as gathering them from the objects, and
-    the arrays are used on most steps (not after a spawn or a tow), on Hard's densest traffic."""
+    """The scene takes the other vehicles and their route rows from the road's held arrays where
+    they still equal the objects (`SpatialRoad.current_arrays`): the same bits as gathering them from
+    the objects, and the arrays are used on most steps (not after a spawn or a tow), on Hard's
+    densest traffic."""
     from mtsafe_bench.sim.traffic import SpatialRoad
 
     env = gym.make("mtsafe_bench/HardDense-v0").unwrapped
@@ -120,9 +121,9 @@ def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(
         if terminated or truncated:
             break
         from_arrays = env.scene()
-        held += env.road.current_bodies() is not None
+        held += env.road.current_arrays() is not None
         with monkeypatch.context() as patch:
-            patch.setattr(SpatialRoad, "current_bodies", lambda road: None)
+            patch.setattr(SpatialRoad, "current_arrays", lambda road: None)
             from_objects = env.scene()
         assert np.array_equal(from_arrays.observation, from_objects.observation)
         assert np.array_equal(from_arrays.others.positions, from_objects.others.positions)

@@ -15,11 +15,12 @@ from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import ContinuousAction
 from highway_env.vehicle.objects import Obstacle
 
+from mtsafe_bench.sim.core.road import RoadArrays
+from mtsafe_bench.sim.core.substep import STATE_CRASHED, STATE_SPEED, STATE_X, STATE_Y
 from mtsafe_bench.sim.costs import CostConfig, RewardConfig, step_costs, step_reward
 from mtsafe_bench.sim.failures import classify_failure
 from mtsafe_bench.sim.layouts import LAYOUTS, Layout
 from mtsafe_bench.sim.observation import RouteFrameObservation
-from mtsafe_bench.sim.portable import norm
 from mtsafe_bench.sim.route import RouteTracker
 from mtsafe_bench.sim.scene import Scene, compiled_scene, reference_observation, reference_scene
 from mtsafe_bench.sim.tasks import TaskSpec, get_task
@@ -104,6 +105,7 @@ class SafeDrivingEnv(AbstractEnv):
         self._traffic_paths = self._plan_traffic_paths()
         self.target_vehicles = int(round(self.config["density"] * self.layout.total_lane_length / 10.0
                                          * self.config["traffic_scale"]))
+        self._clocked: list[TrafficVehicle] = []  # traffic whose towing clocks run (`_manage_traffic`)
         self._make_ego()
         self._populate_traffic()
         self.policy_steps = 0
@@ -134,29 +136,35 @@ class SafeDrivingEnv(AbstractEnv):
                     paths.append([source] + list(zip(nodes[:-1], nodes[1:], strict=True)))
         return paths
 
-    def _clear_of_others(self, lane, s: float) -> bool:
-        """Room for a new vehicle at `s` on `lane`: a gap in its lane, some room across, far from the ego."""
+    def _clear_of_others(self, lane, s: float, positions: np.ndarray | None = None) -> bool:
+        """Room for a new vehicle at `s` on `lane`: a gap in its lane, some room across, far from the
+        ego. `positions`: the vehicles' (x, y) in `road.vehicles`' order, where the caller has them."""
         position = lane.position(s, 0.0)
-        for v in self.road.vehicles:
-            distance = norm(v.position - position)
-            if v is self.vehicle:
-                if distance < EGO_CLEARANCE:
-                    return False
-                continue
-            if distance < SPAWN_CLEARANCE:
+        vehicles = self.road.vehicles
+        if positions is None:
+            positions = np.array([v.position for v in vehicles], dtype=np.float64).reshape(-1, 2)
+        delta = positions - position
+        distance = np.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1])  # `portable.norm`'s bits
+        ego = vehicles.index(self.vehicle)
+        if distance[ego] < EGO_CLEARANCE:
+            return False
+        near = distance < SPAWN_GAP
+        near[ego] = False
+        if np.any(distance[near] < SPAWN_CLEARANCE):
+            return False
+        for i in np.flatnonzero(near).tolist():
+            along, across = lane.local_coordinates(vehicles[i].position)
+            if abs(across) < lane.width_at(along) / 2 and abs(along - s) < SPAWN_GAP:
                 return False
-            if distance < SPAWN_GAP:
-                along, across = lane.local_coordinates(v.position)
-                if abs(across) < lane.width_at(along) / 2 and abs(along - s) < SPAWN_GAP:
-                    return False
         return True
 
-    def _add_npc(self, path: list[tuple[str, str]], road_index: int, s: float) -> bool:
+    def _add_npc(self, path: list[tuple[str, str]], road_index: int, s: float,
+                 positions: np.ndarray | None = None) -> bool:
         road = path[road_index]
         lanes = self.road.network.graph[road[0]][road[1]]
         lane_id = int(self.np_random.integers(len(lanes)))
         lane = lanes[lane_id]
-        if not self._clear_of_others(lane, s):
+        if not self._clear_of_others(lane, s, positions):
             return False
         speed = float(self.np_random.uniform(0.6, 0.9)) * lane.speed_limit
         vehicle = TrafficVehicle(self.road, lane.position(s, 0.0), lane.heading_at(s), speed,
@@ -179,22 +187,41 @@ class SafeDrivingEnv(AbstractEnv):
             self._add_npc(path, k, float(self.np_random.uniform(0.0, lane.length)))
 
     def _manage_traffic(self) -> None:
-        """Tow away arrived and wrecked vehicles, then feed a new one in at a random source."""
+        """Tow away arrived and wrecked vehicles, then feed a new one in at a random source.
+
+        Only the cars that may go are looked at: where the road's arrays equal the objects, those
+        crashed, slow, on a road that leads nowhere or with a towing clock running (`_clocked`);
+        the others' clocks stay at zero, as `count_idle` would leave them."""
         dt = 1.0 / self.config["policy_frequency"]
-        kept = []
-        for v in self.road.vehicles:
-            if v is not self.vehicle:
-                v.count_idle(dt)
-                lane = v.lane
-                at_end = not self.road.network.graph.get(v.lane_index[1]) and (
-                    lane.local_coordinates(v.position)[0] > lane.length - 2 * v.LENGTH)
-                if v.crash_time > CRASHED_NPC_LIFETIME or v.stopped_time > STUCK_NPC_LIFETIME or at_end:
-                    continue
-            kept.append(v)
-        self.road.vehicles = kept
-        if len(kept) - 1 < self.target_vehicles and self.np_random.uniform() < 0.5:
+        road, vehicles = self.road, self.road.vehicles
+        held = road.current_arrays()
+        positions = None
+        if held is not None:
+            state = held.state
+            watch = (state[:, STATE_CRASHED] != 0.0) | (state[:, STATE_SPEED] < 0.1)
+            watch |= road.terminal_rows(RoadArrays.of(road.network))[held.lanes]
+            positions = state[:, [STATE_X, STATE_Y]]
+            watched = [vehicles[i] for i in np.flatnonzero(watch).tolist()] + self._clocked
+        else:
+            watched = vehicles
+        graph, towed, clocked = road.network.graph, set(), []
+        for v in {id(v): v for v in watched if v is not self.vehicle}.values():
+            v.count_idle(dt)
+            lane = v.lane
+            at_end = not graph.get(v.lane_index[1]) and (
+                lane.local_coordinates(v.position)[0] > lane.length - 2 * v.LENGTH)
+            if v.crash_time > CRASHED_NPC_LIFETIME or v.stopped_time > STUCK_NPC_LIFETIME or at_end:
+                towed.add(id(v))
+            elif v.crash_time or v.stopped_time:
+                clocked.append(v)
+        self._clocked = clocked
+        if towed:
+            kept = [id(v) not in towed for v in vehicles]
+            road.vehicles = [v for v, keep in zip(vehicles, kept, strict=True) if keep]
+            positions = None if positions is None else positions[kept]
+        if len(road.vehicles) - 1 < self.target_vehicles and self.np_random.uniform() < 0.5:
             path = self._traffic_paths[int(self.np_random.integers(len(self._traffic_paths)))]
-            self._add_npc(path, 0, float(self.np_random.uniform(0.0, 5.0)))
+            self._add_npc(path, 0, float(self.np_random.uniform(0.0, 5.0)), positions)
 
     # -- stepping ---------------------------------------------------------------------------------
     def check_action(self, action) -> np.ndarray:
@@ -229,7 +256,11 @@ class SafeDrivingEnv(AbstractEnv):
         super()._automatic_rendering()
 
     def step(self, action):
-        action = self.check_action(action)
+        return self.step_checked(self.check_action(action))
+
+    def step_checked(self, action: np.ndarray):
+        """`step` with an action that `check_action` has passed (the vector env checks a whole batch
+        at once)."""
         self.time += 1.0 / self.config["policy_frequency"]
         self._simulate(action)
         self._manage_traffic()

@@ -82,15 +82,18 @@ def compiled_scene(env, arrays) -> Scene:
     """The scene and its observation in one kernel call (`arrays`: the road's `RoadArrays`)."""
     ego, tracker = env.vehicle, env.tracker
     vehicles = [v for v in env.road.vehicles if v is not ego]
-    bodies = env.road.current_bodies()  # the held arrays, where they still equal the objects
-    if bodies is not None:
-        entities = np.delete(bodies, env.road.vehicles.index(ego), axis=0)
+    held = env.road.current_arrays()  # the held arrays, where they still equal the objects
+    if held is not None:
+        own = env.road.vehicles.index(ego)
+        entities = np.delete(held.body, own, axis=0)
+        start, rows = held.route_table(arrays)
+        start = np.delete(start, own)  # the ego's route is empty: its start is the next vehicle's
     else:
         entities = np.array([(e.position[0], e.position[1], e.heading, e.speed, e.LENGTH, e.WIDTH)
                              for e in vehicles + env.road.objects], dtype=np.float64).reshape(-1, 6)
+        start, rows = route_table(arrays, vehicles)  # all traffic cars: `compiled_vehicles` checked their classes
     positions, headings, speeds = entities[:, :2].copy(), entities[:, 2].copy(), entities[:, 3].copy()
     lengths, widths = entities[:, 4].copy(), entities[:, 5].copy()
-    start, rows = route_table(arrays, vehicles)  # all traffic cars: `compiled_vehicles` checked their classes
     ego_state = np.array([ego.position[0], ego.position[1], ego.heading, ego.speed, ego.LENGTH, ego.WIDTH])
     lane_rows = tracker.lane_rows(arrays.table)
     centres = tracker.lane_centres(arrays.table)[tracker.road_index]

@@ -326,14 +326,22 @@ class SpatialRoad(Road):
                                            {TrafficVehicle, EgoVehicle}.issuperset(map(type, vehicles)))
         return self.compiled_arrays() if known[2] else None
 
-    def current_bodies(self) -> np.ndarray | None:
-        """(x, y, heading, speed, length, width) of every vehicle, then every object, from the held
-        arrays where they still equal the objects (written back, and nothing written, added or
-        towed away since), else None: the scene then reads the objects."""
+    def current_arrays(self) -> TrafficArrays | None:
+        """The held arrays where they still equal the objects (written back, and nothing written,
+        added or towed away since), else None: the caller then reads the objects."""
         held = self._held
         if held is None or self._ahead or self._stale or not held.holds(self.vehicles, self.objects):
             return None
-        return held.body
+        return held
+
+    def terminal_rows(self, arrays: RoadArrays) -> np.ndarray:
+        """Per lane row of `arrays`, whether its road leads nowhere (traffic leaves the map there)."""
+        cached = self.__dict__.get("_terminal_rows")
+        if cached is None or cached[0] is not arrays:
+            graph = self.network.graph
+            cached = self._terminal_rows = (arrays, np.array([not graph.get(key[1]) for key in arrays.table.keys],
+                                                             dtype=np.bool_))
+        return cached[1]
 
     def hold(self) -> None:
         """Keep the vehicles in arrays across the coming substeps (`TrafficArrays`) until `release`:
@@ -568,7 +576,7 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         stale, vehicles, lanes, slots = self._stale, held.vehicles, held.lanes.tolist(), held.slots
         self._release_yielders(vehicles, lambda i, v: held.set_target_speed(i, slots[i],
                                                                              arrays.lanes[lanes[i]].speed_limit))
-        start, rows = route_table(arrays, vehicles, lanes)
+        start, rows = held.route_table(arrays)
         gives_way = yielding_vehicles(
             arrays.table.rows, self.junction_rows(arrays), np.ascontiguousarray(held.state[:, :4]),
             held.body[:len(vehicles), 4].copy(), held.body[:len(vehicles), 5].copy(), held.lanes,

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mtsafe_bench.sim.core.mobil import PARAMETERS as MOBIL_PARAMETERS
+from mtsafe_bench.sim.core.regulation import route_table
 from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.substep import PARAMETERS as ACTION_PARAMETERS
 from mtsafe_bench.sim.core.substep import (
@@ -50,10 +51,13 @@ class TrafficArrays:
     timers: np.ndarray  # (vehicles,)
     traffic: np.ndarray  # int64 indices of the traffic vehicles
     slots: list  # per vehicle, its index among the traffic vehicles, -1 for the others (the ego)
+    slot_rows: np.ndarray  # (vehicles,) int64: `slots` as an array
     lane_changing: np.ndarray  # (traffic,) bool: enable_lane_change
     action_params: np.ndarray  # (traffic, sim.core.substep.PARAMETERS)
     mobil_params: np.ndarray  # (traffic, sim.core.mobil.PARAMETERS)
     route_lanes: np.ndarray  # (traffic,) int64: the lane index of the route's first road, -1: any
+    route_spec: np.ndarray  # (traffic, longest route, 2) int64: per planned road its number and lane index
+    route_count: np.ndarray  # (traffic,) int64: the planned roads in `route_spec` (`route_spec_of`)
     points: np.ndarray  # (entities, 2)
     headings: np.ndarray  # (entities,)
     speeds: np.ndarray  # (entities,)
@@ -79,6 +83,11 @@ class TrafficArrays:
         slots = [-1] * len(vehicles)
         for n, i in enumerate(traffic):
             slots[i] = n
+        specs = [route_spec_of(v.route, arrays.road_numbers) for v in cars]
+        route_spec = np.full((len(cars), max(map(len, specs), default=0) or 1, 2), -1, dtype=np.int64)
+        for n, spec in enumerate(specs):
+            if spec:
+                route_spec[n, :len(spec)] = spec
         return cls(
             vehicles=list(vehicles), objects=list(objects), state=state,
             lanes=np.array([index[v.lane_index] for v in vehicles], dtype=np.int64),
@@ -88,6 +97,7 @@ class TrafficArrays:
                             dtype=np.float64),
             traffic=np.array(traffic, dtype=np.int64),
             slots=slots,
+            slot_rows=np.array(slots, dtype=np.int64),
             lane_changing=np.array([v.enable_lane_change for v in cars], dtype=bool),
             action_params=np.array([[v.target_speed, v.DELTA, v.COMFORT_ACC_MAX, v.COMFORT_ACC_MIN, v.DISTANCE_WANTED,
                                      v.TIME_WANTED, v.ACC_MAX, v.LENGTH, v.TAU_PURSUIT, v.KP_LATERAL, v.KP_HEADING,
@@ -98,6 +108,8 @@ class TrafficArrays:
                                     v.LANE_CHANGE_MAX_BRAKING_IMPOSED] for v in cars],
                                   dtype=np.float64).reshape(-1, MOBIL_PARAMETERS),
             route_lanes=np.array([route_lane(v) for v in cars], dtype=np.int64),
+            route_spec=route_spec,
+            route_count=np.array(list(map(len, specs)), dtype=np.int64),
             points=np.ascontiguousarray(body[:, :2]), headings=body[:, 2].copy(), speeds=body[:, 3].copy(),
             body=body,
             target_speeds=np.array([getattr(e, "target_speed", 0.0) if i < len(vehicles) else 0.0
@@ -144,6 +156,19 @@ class TrafficArrays:
         road._stale = stale
         self.targets[i] = arrays.table.index[vehicle.target_lane_index]
         self.route_lanes[n] = route_lane(vehicle)
+        spec = route_spec_of(vehicle.route, arrays.road_numbers)  # the road following pops the route
+        if len(spec) > self.route_spec.shape[1]:
+            self.route_spec = np.pad(self.route_spec, ((0, 0), (0, len(spec) - self.route_spec.shape[1]), (0, 0)),
+                                     constant_values=-1)
+        if spec:
+            self.route_spec[n, :len(spec)] = spec
+        self.route_count[n] = len(spec)
+
+    def route_table(self, arrays: RoadArrays) -> tuple[np.ndarray, np.ndarray]:
+        """`traffic.route_table(arrays, vehicles, lanes)` of these vehicles on their held lanes, in one
+        compiled call (`sim.core.regulation.route_table`)."""
+        return route_table(arrays.road, arrays.lane_id, arrays.road_rows, arrays.road_lanes, self.lanes,
+                           self.slot_rows, self.route_spec, self.route_count)
 
     def set_target_speed(self, i: int, n: int, speed: float) -> None:
         """Vehicle i's (traffic vehicle n's) target speed, in its object and the arrays."""
@@ -174,6 +199,12 @@ class TrafficArrays:
             attributes["lane_index"], attributes["lane"] = keys[lane], lanes[lane]
             if type(vehicle) is traffic_class:
                 attributes["target_lane_index"], attributes["timer"] = keys[target], timer
+
+
+def route_spec_of(route: list | None, numbers: dict) -> list[tuple[int, int]]:
+    """A route as `sim.core.regulation.route_table` reads it: per planned road, its number in the
+    network (-1: none such) and the lane index asked for there (-1: any)."""
+    return [(numbers.get((_from, _to), -1), -1 if _id is None else _id) for _from, _to, _id in route or ()]
 
 
 def route_lane(vehicle) -> int:

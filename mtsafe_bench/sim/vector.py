@@ -45,20 +45,21 @@ class SafeDrivingVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"reset got {len(seeds)} seeds for {self.num_envs} environments")
-        observations, infos = [], {}
-        for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
+        observations, infos = [], []
+        for env, s in zip(self.envs, seeds, strict=True):
             observation, info = env.reset(seed=s, options=options)
             observations.append(observation)
-            infos = self._add_info(infos, info, i)
+            infos.append(info)
         self._pending_reset[:] = False
-        return np.stack(observations), infos
+        return np.stack(observations), self._batch_infos(infos)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions must have shape {self.action_space.shape} (one [acceleration, steering] row "
                              f"per environment), got {actions.shape}")
-        observations, infos = [], {}
+        checked = self._checked(actions)
+        observations, infos = [], []
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
@@ -66,11 +67,51 @@ class SafeDrivingVectorEnv(VectorEnv):
             if self._pending_reset[i]:
                 observation, info = env.reset()  # its info's cost is 0, as the reward
             else:
-                observation, rewards[i], terminated[i], truncated[i], info = env.step(actions[i])
+                observation, rewards[i], terminated[i], truncated[i], info = env.step_checked(checked[i])
             observations.append(observation)
-            infos = self._add_info(infos, info, i)
+            infos.append(info)
         self._pending_reset = terminated | truncated
-        return np.stack(observations), rewards, terminated, truncated, infos
+        return np.stack(observations), rewards, terminated, truncated, self._batch_infos(infos)
+
+    def _checked(self, actions: np.ndarray) -> np.ndarray:
+        """The batch clipped to [-1, 1], checked at once; a row that `SafeDrivingEnv.check_action`
+        refuses raises its error (rows of scenes about to reset are ignored, as their actions are)."""
+        try:
+            values = actions.astype(np.float64)
+        except (TypeError, ValueError):
+            values = None
+        live = np.flatnonzero(~self._pending_reset)
+        if values is None or not np.isfinite(values[live]).all():
+            values = np.zeros(self.action_space.shape)
+            for i in live.tolist():
+                values[i] = self.envs[i].check_action(actions[i])
+            return values
+        return np.clip(values, -1.0, 1.0)
+
+    def _batch_infos(self, infos: list[dict]) -> dict[str, Any]:
+        """`VectorEnv._add_info` over the scenes' infos, key by key instead of scene by scene: the
+        same arrays and `_key` masks, where every scene gives the same keys (they always do)."""
+        keys = infos[0].keys()
+        if any(info.keys() != keys for info in infos):
+            batched: dict[str, Any] = {}
+            for i, info in enumerate(infos):
+                batched = self._add_info(batched, info, i)
+            return batched
+        batched, everywhere = {}, np.ones(self.num_envs, dtype=bool)
+        for key in keys:
+            values = [info[key] for info in infos]
+            first = values[0]
+            if isinstance(first, dict):
+                batched[key] = self._batch_infos(values)
+            elif type(first) in (int, float, bool) or isinstance(first, np.number):
+                batched[key] = np.array(values, dtype=type(first))
+            elif isinstance(first, np.ndarray) and key != "final_obs":
+                batched[key] = np.array(values, dtype=first.dtype)
+            else:
+                batched[key] = np.empty(self.num_envs, dtype=object)
+                batched[key][:] = values
+            batched[f"_{key}"] = everywhere.copy()
+        return batched
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode is None:

@@ -15,6 +15,40 @@ from mtsafe_bench.sim.core.lanes import LENGTH, PRIORITY, heading_at, local_coor
 
 
 @njit(cache=True)
+def route_table(road: np.ndarray, lane_id: np.ndarray, road_rows: np.ndarray, road_lanes: np.ndarray,
+                lanes: np.ndarray, slots: np.ndarray, spec: np.ndarray, spec_count: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Every traffic vehicle's route as lane rows, concatenated, and where each vehicle's begin
+    (`traffic.route_table`'s result; `TrafficVehicle.route_lanes`' rule). Vehicle i is on lane row
+    `lanes[i]`; `slots[i]`: its index among the traffic, -1 (no route: the ego). Traffic vehicle t's
+    route is `spec[t, :spec_count[t]]`, per planned road its number (-1: not in the network) and the
+    lane index asked for there (-1: any, which keeps the current lane's index)."""
+    n = lanes.shape[0]
+    start = np.empty(n + 1, dtype=np.int64)
+    out = np.empty(n + spec_count.sum(), dtype=np.int64)
+    k = 0
+    for i in range(n):
+        start[i] = k
+        t = slots[i]
+        if t < 0:
+            continue
+        current = lanes[i]
+        out[k] = current
+        k += 1
+        for j in range(spec_count[t]):
+            r = spec[t, j, 0]
+            if r == road[current]:
+                continue
+            if r < 0:
+                break
+            wanted = lane_id[current] if spec[t, j, 1] < 0 else spec[t, j, 1]
+            out[k] = road_rows[r, min(wanted, road_lanes[r] - 1)]
+            k += 1
+    start[n] = k
+    return start, out[:k].copy()
+
+
+@njit(cache=True)
 def predict(rows: np.ndarray, route_start: np.ndarray, route_lanes: np.ndarray, state: np.ndarray,
             times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x, y, heading) of each vehicle (state rows: x, y, heading, speed) at each time: along its

@@ -30,6 +30,23 @@ class RoadArrays:
     lanes: tuple[AbstractLane, ...]  # by row
 
     @cached_property
+    def road_numbers(self) -> dict[tuple[str, str], int]:
+        """Each road's number (`road`'s values), by its (from, to) nodes."""
+        return {key[:2]: int(self.road[row]) for row, key in enumerate(self.table.keys)}
+
+    @cached_property
+    def road_rows(self) -> np.ndarray:
+        """(roads, most lanes) int64: the row of each road's lane i, -1 past its last lane."""
+        rows = np.full((int(self.road.max()) + 1, int(self.lane_id.max()) + 1), -1, dtype=np.int64)
+        rows[self.road, self.lane_id] = np.arange(len(self.road))
+        return rows
+
+    @cached_property
+    def road_lanes(self) -> np.ndarray:
+        """(roads,) int64: how many lanes each road has."""
+        return (self.road_rows >= 0).sum(axis=1).astype(np.int64)
+
+    @cached_property
     def beside(self) -> np.ndarray:
         """Per lane row, whether it has a lane beside it (a lane change to consider)."""
         return (self.side >= 0).any(axis=1)
