@@ -8,8 +8,8 @@ The episode's record under `<run>/results/<protocol>/` names what was reported: 
 the selected snapshot (`snapshot_step`), the tuned evaluation settings (`tuned`) and, in records
 written since f582fa6, the model (`model_id`). The model is loaded from `<run>/models/` as the
 runner saved it (`--model` where several configurations of the agent could have played it), given
-those settings, and runs the episode
-alone (an episode's actions do not depend on its batch: docs/protocols.md), so its summary must
+the preset's evaluation-only settings and then the tuned ones (as the runner gives them), and runs
+the episode alone (an episode's actions do not depend on its batch: docs/protocols.md), so its summary must
 equal the record's; the script says whether it does. Printed per step: the action, the ego's speed,
 the speed limit, the progress along the route, the time headway and the chosen observation
 features (normalised as the agent sees them; `sim.observation.feature_names`).
@@ -92,8 +92,13 @@ def main() -> None:
     model = args.model or find_model(args.run, name, protocol.train_split, args.seed, record)
     step = record.get("snapshot_step")
     snapshot = None if step is None else model.parent / "snapshots" / f"{int(step):08d}.pt"
-    agent = load_agent(get_agent(name).cls, model, snapshot if snapshot and snapshot.exists() else None)
+    entry = get_agent(name)
+    agent = load_agent(entry.cls, model, snapshot if snapshot and snapshot.exists() else None)
     agent.name = name
+    # as the runner: the preset's evaluation-only settings over the saved model's (a setting newer than
+    # the model, such as the planners' replan_every, is the preset's), then the tuned ones
+    preset = entry.create(preset=record["preset"]).config
+    agent.config.update({k: v for k, v in preset.items() if k in agent.EVAL_KEYS})
     agent.config.update(record.get("tuned") or {})
 
     evaluation.SyncVectorEnv = RecordingVectorEnv
