@@ -45,13 +45,16 @@ def find_model(run: Path, agent: str, split: str, seed: int) -> Path:
     return found[0]
 
 
-def reported_setting(run: Path, agent: str, seed: int) -> tuple[int | None, dict]:
-    """The snapshot step and tuned setting of the agent's standard records of this seed (None, {}: none)."""
-    from mtsafe_bench.eval.results import read_results
+def reported_setting(run: Path, agent: str, seed: int, model: Path) -> tuple[int | None, dict]:
+    """The snapshot step and tuned setting of the agent's standard records of this seed, those of
+    this model first (records name it since f582fa6); (None, {}) where there are none."""
+    from mtsafe_bench.eval.results import model_id, read_results
 
-    for record in read_results(sorted((run / "results" / "standard").glob(f"{agent}-*.jsonl"))):
-        if record["agent"] == agent and record["seed"] == seed:
-            return record.get("snapshot_step"), record.get("tuned") or {}
+    records = [r for r in read_results(sorted((run / "results" / "standard").glob(f"{agent}-*.jsonl")))
+               if r["agent"] == agent and r["seed"] == seed]
+    identity = model_id(model)
+    for record in sorted(records, key=lambda r: r.get("model_id") != identity):
+        return record.get("snapshot_step"), record.get("tuned") or {}
     return None, {}
 
 
@@ -68,7 +71,7 @@ def evaluate(args: argparse.Namespace) -> None:
     torch.set_num_threads(1)  # as the evaluation workers
     protocol, entry = get_protocol("standard"), get_agent(args.agent)
     model = args.model or find_model(args.run, args.agent, protocol.train_split, args.seed)
-    step, tuned = reported_setting(args.run, args.agent, args.seed)
+    step, tuned = reported_setting(args.run, args.agent, args.seed, model)
     if args.snapshot is not None:
         step = None if args.snapshot == "final" else int(args.snapshot)
     snapshot = None if step is None else model.parent / "snapshots" / f"{step:08d}.pt"
