@@ -30,7 +30,7 @@ from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
 from mtsafe_bench.eval.results import model_id, read_results
 from mtsafe_bench.eval.runner import task_contexts
-from mtsafe_bench.eval.selection import load_agent
+from mtsafe_bench.eval.selection import evaluated_agent
 from mtsafe_bench.sim.env import SafeDrivingEnv
 from mtsafe_bench.sim.observation import feature_names
 
@@ -93,13 +93,8 @@ def main() -> None:
     step = record.get("snapshot_step")
     snapshot = None if step is None else model.parent / "snapshots" / f"{int(step):08d}.pt"
     entry = get_agent(name)
-    agent = load_agent(entry.cls, model, snapshot if snapshot and snapshot.exists() else None)
-    agent.name = name
-    # as the runner: the preset's evaluation-only settings over the saved model's (a setting newer than
-    # the model, such as the planners' replan_every, is the preset's), then the tuned ones
-    preset = entry.create(preset=record["preset"]).config
-    agent.config.update({k: v for k, v in preset.items() if k in agent.EVAL_KEYS})
-    agent.config.update(record.get("tuned") or {})
+    agent = evaluated_agent(entry.cls, name, model, snapshot if snapshot and snapshot.exists() else None,
+                            entry.create(preset=record["preset"]).config, record.get("tuned"))
 
     evaluation.SyncVectorEnv = RecordingVectorEnv
     context = task_contexts([args.task], protocol, record["preset"], protocol.train_threshold)[args.task]

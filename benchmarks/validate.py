@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -32,17 +31,6 @@ VALIDATION_FROM = TUNING_EPISODES_FROM + 100
 DIFFICULTIES = ("Easy", "Medium", "Hard")
 MEASURES = {"cost": lambda r: r["cost"], "reward": lambda r: r["reward"], "failed": lambda r: float(bool(r["failure"])),
             "arrived": lambda r: float(r["arrived"]), "stood": lambda r: float(r["truncated"])}
-
-
-def find_model(run: Path, agent: str, split: str, seed: int) -> Path:
-    """The only trained model of `agent` (not of a variant such as cdcp-nocost) and seed under the run."""
-    pattern = re.compile(rf"{re.escape(agent)}-[0-9a-f]{{16}}")
-    found = [path for path in sorted((run / "models").glob(f"*/{split}-s{seed}/model"))
-             if pattern.fullmatch(path.parent.parent.name)]
-    if len(found) != 1:
-        raise SystemExit(f"{len(found)} trained models of {agent} seed {seed} under {run / 'models'}; "
-                         "name one with --model")
-    return found[0]
 
 
 def reported_setting(run: Path, agent: str, seed: int, model: Path) -> tuple[int | None, dict]:
@@ -60,32 +48,30 @@ def reported_setting(run: Path, agent: str, seed: int, model: Path) -> tuple[int
 
 def evaluate(args: argparse.Namespace) -> None:
     import torch
+    from replay_episode import find_model  # the same model lookup
 
     from mtsafe_bench.cli import _resolve_tasks
     from mtsafe_bench.eval.evaluation import evaluate_batch
     from mtsafe_bench.eval.protocols import get_protocol
     from mtsafe_bench.eval.registry import get_agent
     from mtsafe_bench.eval.runner import task_contexts
-    from mtsafe_bench.eval.selection import load_agent
+    from mtsafe_bench.eval.selection import evaluated_agent
 
     torch.set_num_threads(1)  # as the evaluation workers
     protocol, entry = get_protocol("standard"), get_agent(args.agent)
-    model = args.model or find_model(args.run, args.agent, protocol.train_split, args.seed)
+    model = args.model or find_model(args.run, args.agent, protocol.train_split, args.seed, {})
     step, tuned = reported_setting(args.run, args.agent, args.seed, model)
     if args.snapshot is not None:
         step = None if args.snapshot == "final" else int(args.snapshot)
     snapshot = None if step is None else model.parent / "snapshots" / f"{step:08d}.pt"
-    agent = load_agent(entry.cls, model, snapshot if snapshot is not None and snapshot.exists() else None)
-    agent.name = entry.name
-    preset = entry.create(preset=args.preset).config
-    agent.config.update({k: v for k, v in preset.items() if k in agent.EVAL_KEYS})
-    agent.config.update(tuned)
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.config)}
-    unknown = sorted(set(overrides) - agent.EVAL_KEYS)
+    unknown = sorted(set(overrides) - entry.cls.EVAL_KEYS)
     if unknown:
         raise SystemExit(f"--config takes evaluation-only settings of {args.agent} "
-                         f"({', '.join(sorted(agent.EVAL_KEYS))}), not {', '.join(unknown)}")
-    agent.config.update(overrides)
+                         f"({', '.join(sorted(entry.cls.EVAL_KEYS))}), not {', '.join(unknown)}")
+    snapshot = snapshot if snapshot is not None and snapshot.exists() else None
+    agent = evaluated_agent(entry.cls, entry.name, model, snapshot, entry.create(preset=args.preset).config,
+                            {**tuned, **overrides})
     tasks = _resolve_tasks(args.tasks)
     contexts = task_contexts(tasks, protocol, args.preset, protocol.train_threshold)
     slots = [(contexts[t], args.threshold, VALIDATION_FROM + e) for t in tasks for e in range(args.episodes)]

@@ -263,12 +263,10 @@ def _evaluate_job(job: EvalJob) -> int:
             limit_threads(job.threads)
         except ImportError:
             pass
-    from mtsafe_bench.eval.selection import load_agent
+    from mtsafe_bench.eval.selection import evaluated_agent
 
-    agent = load_agent(job.plan.entry.cls, job.model, job.snapshot)
-    agent.name = job.plan.entry.name
-    agent.config.update({k: v for k, v in job.plan.config.items() if k in agent.EVAL_KEYS})
-    agent.config.update(dict(job.setting))
+    agent = evaluated_agent(job.plan.entry.cls, job.plan.entry.name, job.model, job.snapshot, job.plan.config,
+                            dict(job.setting))
     plan, version, identity = job.plan, code_version(), model_id(job.model)  # once per batch
     bases = {}
     path, config_hash, fields, key = job.destination()

@@ -50,6 +50,18 @@ def load_agent(cls: type[Agent], model: Path, snapshot: Path | None = None) -> A
     return agent
 
 
+def evaluated_agent(cls: type[Agent], name: str, model: Path, snapshot: Path | None, config: dict[str, Any],
+                    setting: dict[str, Any] | None = None) -> Agent:
+    """The saved agent as the runner evaluates it: at `snapshot`, with the evaluation-only settings of
+    the run's `config` (its preset and overrides: a setting newer than the saved model is the run's,
+    e.g. the planners' `replan_every`), then the tuned `setting`."""
+    agent = load_agent(cls, model, snapshot)
+    agent.name = name
+    agent.config.update({k: v for k, v in config.items() if k in agent.EVAL_KEYS})
+    agent.config.update(dict(setting or {}))
+    return agent
+
+
 def curve_key(record: dict[str, Any]) -> tuple:
     return record["task"], record["seed"], record["episode"], record["train_step"]
 
