@@ -217,6 +217,14 @@ def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
     assert machines_line(log) == "Fast CPU (2 jobs), Slow CPU (2 jobs), an unrecorded CPU (1 job)"
 
 
+def test_the_power_lines_say_what_deciding_a_claim_would_take():
+    from mtsafe_bench.repro.reproduce import power_text
+
+    assert power_text(None, 10, 60.0) == ""
+    assert power_text(15, 10, 60.0) == "; ~15 would decide it (~5 min of one core per arm)"
+    assert "out of reach" in power_text(505_621_312, 10, 60.0)
+
+
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out

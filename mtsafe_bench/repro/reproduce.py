@@ -256,6 +256,9 @@ EPISODE_STEPS = 400
 EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0058, "CMTDiffAgent": 0.0058, "CMTDDAgent": 0.0058,
                                        "MTCDTAgent": 0.0025}
 DEFAULT_EVAL_STEP_SECONDS = 0.0013
+# the power lines call a claim out of reach past this many times its episodes per task: the estimate
+# sits so near the boundary that no affordable run decides it
+OUT_OF_REACH = 100
 
 
 # A job that took less found its work done (a resumed run; logs before `recorded_episodes` estimated
@@ -781,7 +784,7 @@ def power_lines(root: Path, preset: str) -> list[str]:
     """Per claim, from the raw records under `root` (the last run): its verdict, the episodes per task
     it rests on, and how many would decide an undecided one at the same estimates and spread, with
     the evaluation time that would take for one arm of the comparison."""
-    from mtsafe_bench.eval.results import read_results
+    from mtsafe_bench.eval.results import cpu_model, read_results
     from mtsafe_bench.repro.claims import Results, decisions, experiment_frames
     from mtsafe_bench.sim.tasks import TASKS
 
@@ -791,6 +794,10 @@ def power_lines(root: Path, preset: str) -> list[str]:
     matched = {name: match_experiment(records, name, preset) for name in EXPERIMENTS}
     results = Results(experiment_frames({n: m.records for n, m in matched.items() if not m.selected_on_unseen}))
     lines = [f"power, from the {len(records)} records under {root}:"]
+    # every claim has a CDCP arm: its episodes' mean length, and its step time as this CPU runs it
+    jobs_log = read_results(Path(root) / JOB_LOG) if (Path(root) / JOB_LOG).exists() else []
+    episode_cost = (episode_lengths(root).get("CDCPAgent", EPISODE_STEPS) * EVAL_STEP_SECONDS["CDCPAgent"]
+                    * machine_factor(jobs_log, cpu_model(), "CDCPAgent")[0])
     for claim, decision in decisions(results):
         if matched[claim.experiment].selected_on_unseen:
             lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} void: its models were selected on the "
@@ -801,12 +808,21 @@ def power_lines(root: Path, preset: str) -> list[str]:
             continue
         now = min(t.estimate.episodes for t in decision.tests)
         needed = decision.episodes_needed()
-        step_cost = EVAL_STEP_SECONDS["CDCPAgent"]  # every claim has a CDCP arm
-        hours = 0.0 if needed is None else (needed - now) * len(TASKS) * EPISODE_STEPS * step_cost / 3600
-        extra = "" if needed is None else f"; ~{needed} would decide it (~{hours:.1f} h of one core per arm)"
+        extra = power_text(needed, now, len(TASKS) * episode_cost)
         lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} {decision.verdict:9s} on {now} episodes per "
                      f"task{extra}")
     return lines
+
+
+def power_text(needed: int | None, now: int, seconds_per_episode_per_task: float) -> str:
+    """What deciding a claim would take: nothing for a decided one, the episodes per task and the
+    time of one arm's extra episodes, or "out of reach" where no affordable run decides it."""
+    if needed is None:
+        return ""
+    if needed > OUT_OF_REACH * now:
+        return f"; out of reach (~{needed:.2g} would decide it: the estimate sits near the boundary)"
+    minutes = (needed - now) * seconds_per_episode_per_task / 60
+    return f"; ~{needed} would decide it (~{minutes:.0f} min of one core per arm)"
 
 
 def selection_lines(by_experiment: dict[str, list[dict[str, Any]]]) -> list[str]:
