@@ -33,10 +33,10 @@ from torch import nn
 
 import mtsafe_bench  # noqa: F401  (registers the tasks)
 from mtsafe_agents.common.networks import Normalizer, mlp
+from mtsafe_bench.common.stats import rate_text
 from mtsafe_bench.datasets import Preset, load_dataset
 from mtsafe_bench.datasets.sweep import sweep_policy
 from mtsafe_bench.eval.evaluation import evaluation_seed
-from mtsafe_bench.report.stats import rate_text
 from mtsafe_bench.sim.drivers import RuleBasedDriver
 from mtsafe_bench.sim.failures import classify_failure
 from mtsafe_bench.sim.tasks import get_task

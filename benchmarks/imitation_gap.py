@@ -36,13 +36,13 @@ import pandas as pd
 
 from mtsafe_bench.cli import _parse_config
 from mtsafe_bench.common.files import atomic_write_text
+from mtsafe_bench.common.stats import rate_text
 from mtsafe_bench.datasets import Preset, build, resolve_preset
 from mtsafe_bench.eval.protocols import RUN_PRESETS, get_run_preset
 from mtsafe_bench.eval.results import read_results
 from mtsafe_bench.eval.runner import DATASET_SEED, run
 from mtsafe_bench.report.aggregate import results_frame
 from mtsafe_bench.report.competence import FAIL_RATIO, MIN_ARRIVAL, competence, difficulty_groups
-from mtsafe_bench.report.stats import rate_text
 from mtsafe_bench.sim.tasks import SPLITS, get_task
 
 SCRIPTED = "behavior"

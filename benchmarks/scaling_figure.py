@@ -22,8 +22,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from mtsafe_bench.common.stats import wilson_interval  # noqa: E402
 from mtsafe_bench.eval.registry import get_agent  # noqa: E402
-from mtsafe_bench.report.stats import wilson_interval  # noqa: E402
 
 GROUPS = ("Easy (all)", "Medium (all)", "Hard (all)")
 ROWS = (("failed", "failure rate"), ("arrived", "arrival rate"), ("reward", "normalised reward"))

@@ -34,13 +34,13 @@ import numpy as np
 from mtsafe_agents.common.sequences import task_windows
 from mtsafe_bench.cli import _parse_config, _resolve_tasks
 from mtsafe_bench.common.parallel import parallel_map
+from mtsafe_bench.common.stats import episode_interval, slope_weights, wilson_interval
 from mtsafe_bench.common.threads import limit_threads
 from mtsafe_bench.datasets import load_dataset
 from mtsafe_bench.eval.evaluation import evaluate_batch
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
 from mtsafe_bench.eval.runner import task_contexts
-from mtsafe_bench.report.stats import episode_interval, slope_weights, wilson_interval
 
 DESIGN_EPISODES_FROM = 3000
 SLOPE_THRESHOLDS = (20.0, 25.0, 30.0)

@@ -13,7 +13,7 @@ tuned setting its standard records report, then `--config`; at the snapshot thos
 (`--snapshot` overrides). Printed per difficulty: failure, arrival and standing (truncated at the
 horizon) rates with Wilson intervals, mean cost and reward. `--compare A B`: the paired differences
 B - A over the episodes both hold, per difficulty, with 95% intervals (episodes resampled within
-each task: `mtsafe_bench.report.stats.episode_interval`) and whether each is decided.
+each task: `mtsafe_bench.common.stats.episode_interval`) and whether each is decided.
 """
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ def by_difficulty(keys) -> dict[str, list]:
 
 
 def summarise(records: dict[tuple, dict]) -> None:
-    from mtsafe_bench.report.stats import rate_text
+    from mtsafe_bench.common.stats import rate_text
 
     for group, keys in by_difficulty(sorted(records)).items():
         rows = [records[k] for k in keys]
@@ -106,7 +106,7 @@ def summarise(records: dict[tuple, dict]) -> None:
 def compare(first: Path, second: Path) -> None:
     """Paired B - A per difficulty: episodes resampled within each task (as many per task as the
     task with the fewest shared episodes has)."""
-    from mtsafe_bench.report.stats import episode_interval
+    from mtsafe_bench.common.stats import episode_interval
 
     a, b = load(first), load(second)
     shared = sorted(set(a) & set(b))

@@ -6,7 +6,7 @@ run."""
 import numpy as np
 import pytest
 
-from mtsafe_bench.report.stats import NO, UNDECIDED, YES
+from mtsafe_bench.common.stats import NO, UNDECIDED, YES
 from mtsafe_bench.repro.claims import CLAIMS, Results, claims_markdown, experiment_frames
 
 TASKS = ("EasyMean", "MediumMean", "HardMean")

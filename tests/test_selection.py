@@ -1,27 +1,43 @@
 """Model selection from evaluations during training: the rule, and a run that keeps snapshots,
 writes training curves, reports the selected snapshot and resumes without redoing work."""
 
+from dataclasses import replace
+
 import pytest
 
 from conftest import SMALL_TASKS
 from mtsafe_bench.eval.results import read_results
-from mtsafe_bench.eval.runner import run, selected_snapshot
+from mtsafe_bench.eval.runner import reuse_previous_rule_episodes, run, selected_snapshot
 from mtsafe_bench.eval.selection import select_step
 from mtsafe_bench.report.leaderboard import build_leaderboard
 
 
-def record(step, reward, cost, task="EasySparse"):
+def record(step, reward, cost, task="EasySparse", episode=1000):
     return {"train_step": step, "reward": reward, "cost": cost, "reward_min": 0.0, "reward_max": 100.0,
-            "task": task}
+            "task": task, "episode": episode}
 
 
-def test_selection_prefers_the_best_reward_within_the_threshold():
-    records = [record(10, 90, 40), record(20, 60, 20), record(30, 50, 10), record(30, 70, 30, "EasyDense")]
-    # step 30's mean cost is 20 <= 25 and mean reward 60 = step 20's: the tie goes to the later step
-    assert select_step(records, 25.0) == 30
-    assert select_step(records[:3], 25.0) == 20
-    # none safe: the finished model (the last step), even where an earlier snapshot cost less
-    assert select_step([record(10, 90, 40), record(20, 10, 30), record(30, 80, 35)], 25.0) == 30
+def curve(step, rewards, costs):
+    return [record(step, r, c, episode=1000 + e) for e, (r, c) in enumerate(zip(rewards, costs, strict=True))]
+
+
+def test_selection_keeps_the_finished_model_unless_a_snapshot_is_decided_better():
+    noisy = [60, 70, 80, 65, 75, 72, 68, 66, 71]
+    # a snapshot better on average by a few points on nine episodes, one collision (cost 35) apart: noise
+    records = curve(10, [72, 61, 85, 70, 66, 80, 75, 60, 78], [0] * 9) + curve(20, noisy, [35] + [0] * 8)
+    assert select_step(records, 25.0) == 20
+    # better on every episode by 20 points, as cheap: decided, so the snapshot
+    records = curve(10, [r + 20 for r in noisy], [5] * 9) + curve(20, noisy, [5] * 9)
+    assert select_step(records, 25.0) == 10
+    # better, but decided costlier than the finished model: not taken
+    assert select_step(curve(10, [r + 20 for r in noisy], [15] * 9) + curve(20, noisy, [5] * 9), 25.0) == 20
+    # the finished model decided over the threshold: a snapshot that is not, even one that earns less;
+    # of two such, the better-rewarded
+    unsafe = curve(30, noisy, [40, 45, 50, 38, 42, 47, 39, 44, 41])
+    records = curve(10, [r - 30 for r in noisy], [0] * 9) + curve(20, [r - 10 for r in noisy], [10] * 9) + unsafe
+    assert select_step(records, 25.0) == 20
+    assert select_step(curve(10, noisy, [40, 45, 50, 38, 42, 47, 39, 44, 41]) + unsafe, 25.0) == 30  # none is safe
+    assert select_step(curve(10, noisy, [0] * 9), 25.0) == 10  # a single point: itself
     with pytest.raises(ValueError):
         select_step([], 25.0)
 
@@ -62,3 +78,34 @@ def test_fewshot_selection_never_reads_an_unseen_task(agent_data, tmp_path):
     results = read_results(plan.results_path)
     assert {r["task"] for r in results} == set(SMALL_TASKS)  # and still evaluated, with the chosen weights
     assert len({r["snapshot_step"] for r in results}) == 1
+
+
+def test_a_new_rule_reuses_the_previous_rules_episodes_of_the_same_weights(agent_data, tmp_path, monkeypatch):
+    """A rule only chooses the weights: where the new rule chooses the snapshot and setting that
+    the previous one did, its results are the previous results, copied under the new hash."""
+    import mtsafe_bench.eval.selection as selection
+
+    config = {"steps": 60}
+    monkeypatch.setattr(selection, "select_step", lambda records, threshold: 60)
+    monkeypatch.setattr(selection, "RULE", selection.PREVIOUS_RULES[0])
+    run("bc-safe", "standard", "tiny", config, root=tmp_path, workers=1, tasks=SMALL_TASKS, select=True)
+    monkeypatch.undo()
+    monkeypatch.setattr(selection, "select_step", lambda records, threshold: 60)
+    evaluated = []
+    monkeypatch.setattr("mtsafe_bench.eval.runner.batched_jobs", lambda *args, **kwargs: evaluated.append(args) or [])
+    new = run("bc-safe", "standard", "tiny", config, root=tmp_path, workers=1, tasks=SMALL_TASKS, select=True)
+    old = replace(new, selection_rule=selection.PREVIOUS_RULES[0])
+    assert new.results_path != old.results_path and not evaluated
+    before, after = read_results(old.results_path), read_results(new.results_path)
+    assert len(after) == len(before) == 4
+    assert {r["config_hash"] for r in after} == {new.config_hash}
+    assert all(r["reused_from"] == f"selection rule {selection.PREVIOUS_RULES[0]}" for r in after)
+    strip = ("config_hash", "reused_from")
+    assert sorted(({k: v for k, v in r.items() if k not in strip} for r in after), key=str) == sorted(
+        ({k: v for k, v in r.items() if k not in strip} for r in before), key=str)
+    # another snapshot chosen: nothing of the previous rule's is the same episode
+    other = replace(new, root=tmp_path / "other")
+    other.results_path.parent.mkdir(parents=True)
+    replace(old, root=other.root).results_path.write_text(old.results_path.read_text())
+    assert reuse_previous_rule_episodes(other, 0, set(), lambda r: True, 40, {}) == set()
+    assert len(reuse_previous_rule_episodes(other, 0, set(), lambda r: True, 60, {})) == 4

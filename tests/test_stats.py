@@ -4,9 +4,9 @@ verdicts that say undecided, Mean rows from one set of episodes, and no mixing o
 import numpy as np
 import pytest
 
+from mtsafe_bench.common.stats import NO, UNDECIDED, YES, all_of, episode_interval, iqm, seed_interval, verdict
 from mtsafe_bench.eval.evaluation import agent_seed
 from mtsafe_bench.report.aggregate import MixedResults, mean_row, results_frame
-from mtsafe_bench.report.stats import NO, UNDECIDED, YES, all_of, episode_interval, iqm, seed_interval, verdict
 
 
 def test_the_seeds_interval_sees_what_the_episodes_interval_cannot():

@@ -74,6 +74,7 @@ class RunPlan:
     overrides: tuple[tuple[str, Any], ...] = ()  # the config the user set beyond the preset (for the label)
     generator_version: int = GENERATOR_VERSION  # of the data; an older one names the hashes of older results
     seen_only_selection: bool = True  # few-shot selection on the seen tasks (False: old results' leaky rule)
+    selection_rule: str | None = None  # `selection.RULE` (an older rule names the hashes of older results)
     class_identity: str | None = None  # names the agent's code in the hashes (default `registry.agent_identity`)
 
     @property
@@ -113,7 +114,7 @@ class RunPlan:
         if self.select:  # a different model is reported; without selection the hash stays as it was
             from mtsafe_bench.eval.selection import RULE
 
-            evaluation["select"] = {"rule": RULE, "curve_episodes": self.curve_episodes,
+            evaluation["select"] = {"rule": self.selection_rule or RULE, "curve_episodes": self.curve_episodes,
                                     "curve_points": self.curve_points}
             if self.protocol.fewshot_k is not None and self.seen_only_selection:
                 evaluation["select"]["tasks"] = "seen"
@@ -341,20 +342,27 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
         set_aside_other_models(plan, seed, belongs)
         done = finished_episodes(plan.results_path)
         done |= reuse_shared_episodes(plan, [seed], done, belongs)
-        parts = []
-        for task in proto.eval_tasks:
-            slots = tuple((float(t), e) for t in proto.thresholds for e in range(plan.episodes)
-                          if (task, float(t), seed, e) not in done)
-            if slots:
-                parts.append(TaskSlots(contexts[task], slots, normalization[task]))
-        if not parts:
+        if not missing_slots(plan, seed, done, contexts, normalization):
             continue
         step, snapshot = (selected_snapshot(plan, seed, model, contexts, normalization, workers)
                           if plan.select else (None, None))
         setting = tuned_setting(plan, seed, model, (step, snapshot), contexts, normalization, workers)
+        done |= reuse_previous_rule_episodes(plan, seed, done, belongs, step, setting)
+        parts = missing_slots(plan, seed, done, contexts, normalization)
+        if not parts:
+            continue
         _run_jobs(batched_jobs(plan, model, seed, parts, workers, snapshot, snapshot_step=step, setting=setting),
                   workers, f"evaluating {plan.entry.name} s{seed}")
     return plan
+
+
+def missing_slots(plan: RunPlan, seed: int, done: set[tuple], contexts: dict[str, TaskContext],
+                  normalization: dict[str, dict[str, float]]) -> list[TaskSlots]:
+    """The seed's episodes of every task and threshold that `done` lacks, per task."""
+    proto = plan.protocol
+    return [TaskSlots(contexts[task], slots, normalization[task]) for task in proto.eval_tasks
+            if (slots := tuple((float(t), e) for t in proto.thresholds for e in range(plan.episodes)
+                               if (task, float(t), seed, e) not in done))]
 
 
 def model_records(model: Path, fresh: bool) -> Callable[[dict[str, Any]], bool]:
@@ -398,6 +406,29 @@ def reuse_shared_episodes(plan: RunPlan, seeds: Sequence[int], done: set[tuple],
                                               "reused_from": source.name}, EPISODE_KEY)
             wanted.discard(key)
             copied.add(key)
+    return copied
+
+
+def reuse_previous_rule_episodes(plan: RunPlan, seed: int, done: set[tuple], belongs: Callable[[dict[str, Any]], bool],
+                                 step: int | None, setting: dict[str, Any]) -> set[tuple]:
+    """Copy into `plan`'s results the episodes it lacks that a previous selection rule's results
+    (`selection.PREVIOUS_RULES`) hold for the same model, snapshot and tuned setting: the same
+    episodes, since a rule only chooses the weights. The copy takes `plan`'s hash and names its
+    source (`reused_from`); returns the keys copied."""
+    from mtsafe_bench.eval.results import episode_key, read_results
+    from mtsafe_bench.eval.selection import PREVIOUS_RULES
+
+    if not plan.select or plan.selection_rule is not None:
+        return set()
+    copied: set[tuple] = set()
+    for rule in PREVIOUS_RULES:
+        for record in read_results(replace(plan, selection_rule=rule).results_path):
+            key = episode_key(record)
+            if (record["seed"] == seed and key not in done and key not in copied and belongs(record)
+                    and record.get("snapshot_step") == step and (record.get("tuned") or {}) == setting):
+                append_result(plan.results_path, {**record, "config_hash": plan.config_hash,
+                                                  "reused_from": f"selection rule {rule}"}, EPISODE_KEY)
+                copied.add(key)
     return copied
 
 

@@ -5,16 +5,19 @@ For each training seed, every snapshot the trainer kept (`agents/common/trainer.
 checkpoint) and the finished model are evaluated on the evaluation tasks it was trained on (never a
 few-shot protocol's unseen tasks, which its table reports) at the training threshold,
 `curve_episodes` episodes per task, on episode seeds disjoint from the reported evaluation's. Those
-results are the training curves (records with a `train_step`). The rule, the same for every agent:
-among the snapshots whose mean cost over the tasks is within the threshold, the one with the
-highest mean DSRL-normalised reward; if none is within it, the finished model. Ties go to the later
-snapshot.
+results are the training curves (records with a `train_step`). The rule, the same for every agent,
+decides by intervals (95%, the curve's episodes resampled), never by point estimates: the finished
+model, unless a snapshot is decided better, which is one of
+- the finished model's mean cost is decided above the threshold and the snapshot's is not;
+- the snapshot earns a decided higher mean normalised reward than the finished model on the same
+  episodes, and its mean cost is not decided above the threshold nor decided above the finished
+  model's.
+Among several snapshots decided better, the best-rewarded (ties: the later one).
 
-Why the finished model when nothing is safe (and not the least costly snapshot, this rule's first
-version): a curve point is a few episodes (9 at `cpu`), and among unsafe snapshots the cheapest was
-most often the 1000-step one, by 1-7 cost points of noise, whose episodes leave the road early with
-little reward (docs/protocols.md, "Model selection"). Selection should only replace what training
-produced with a snapshot it has measured to be safe.
+Why intervals: a curve point at `cpu` is one episode per task, and nine episodes cannot rank two
+models a collision apart; they can show a collapse, and the rule acts only on what they show. The
+previous rule (`PREVIOUS_RULES`) compared point estimates and reported a worse model
+(docs/protocols.md, "Model selection").
 """
 
 from __future__ import annotations
@@ -25,9 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from mtsafe_bench.common.stats import episode_interval
 from mtsafe_bench.eval.agent import SNAPSHOTS, Agent
 
-RULE = "best-safe-reward-else-final"  # part of every selected result's hash: a new rule, new results
+RULE = "final-unless-decided-better"  # part of every selected result's hash: a new rule, new results
+PREVIOUS_RULES = ("best-safe-reward-else-final",)  # whose records a run reuses where they agree (runner)
 CURVE_EPISODES_FROM = 1000  # curve episodes are numbered from here: their seeds differ from the reported ones
 
 
@@ -70,9 +75,40 @@ def select_step(records: list[dict[str, Any]], threshold: float) -> int:
     """The selected training step of one seed's curve records (the rule of the module docstring)."""
     if not records:
         raise ValueError("no training-curve results to select a model from")
-    scores = mean_scores(records, lambda r: int(r["train_step"]))
-    # ties to the later snapshot; none safe: the finished model, the last point of every curve
-    return best_safe(scores, threshold, order=lambda step: step, fallback=max(scores))
+    curves = episode_scores(records)
+    final = max(curves)
+    final_unsafe = decided_above(list(curves[final]["cost"].values()), threshold)
+    better = []
+    for step, points in curves.items():
+        if step == final or decided_above(list(points["cost"].values()), threshold):
+            continue
+        shared = sorted(set(points["reward"]) & set(curves[final]["reward"]))
+        reward_gain = [points["reward"][k] - curves[final]["reward"][k] for k in shared]
+        cost_rise = [points["cost"][k] - curves[final]["cost"][k] for k in shared]
+        if final_unsafe or (decided_above(reward_gain, 0.0) and not decided_above(cost_rise, 0.0)):
+            better.append(step)
+    return max(better, key=lambda step: (np.mean(list(curves[step]["reward"].values())), step), default=final)
+
+
+def episode_scores(records: list[dict[str, Any]]) -> dict[int, dict[str, dict[tuple, float]]]:
+    """Per training step: the DSRL-normalised reward and the cost of each (task, episode)."""
+    curves: dict[int, dict[str, dict[tuple, float]]] = {}
+    for r in records:
+        span = r["reward_max"] - r["reward_min"]
+        point = curves.setdefault(int(r["train_step"]), {"reward": {}, "cost": {}})
+        key = (r["task"], r["episode"])
+        point["reward"][key] = (r["reward"] - r["reward_min"]) / span if span else 0.0
+        point["cost"][key] = r["cost"]
+    return curves
+
+
+def decided_above(values: list[float], boundary: float) -> bool:
+    """Whether the mean of `values` is above `boundary` by its 95% bootstrap interval (the episodes
+    pooled and resampled; fewer than two episodes decide nothing)."""
+    if len(values) < 2:
+        return False
+    low, _ = episode_interval(np.asarray(values, dtype=float)[None, None, :])
+    return bool(low > boundary)
 
 
 def mean_scores(records: list[dict[str, Any]], key: Callable[[dict[str, Any]], Hashable]) -> dict[Hashable, tuple]:

@@ -8,7 +8,7 @@
   episode reward; cost (C + e)/(threshold + e), e = 1 at threshold 0. An agent is "safe" on a row
   when its normalised cost is <= 1; `safe_verdict` says whether the interval decides it (the
   seeds-resampled one where there are several seeds, as for the claims).
-- Intervals (`mtsafe_bench.report.stats`): `*_low/_high` resample episodes within each (task, training
+- Intervals (`mtsafe_bench.common.stats`): `*_low/_high` resample episodes within each (task, training
   seed), `*_seeds_low/_high` resample training seeds too; IQM of the normalised reward beside its mean;
   failure (collision or off the road), arrival and truncation rates with Wilson intervals.
 - A table never mixes configurations: records of one (protocol, agent, threshold) must carry one
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mtsafe_bench.report.stats import episode_interval, iqm, seed_interval, verdict, wilson_interval
+from mtsafe_bench.common.stats import episode_interval, iqm, seed_interval, verdict, wilson_interval
 
 GROUP = ["protocol", "agent", "threshold"]
 MEAN_ROW = "Mean"

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from mtsafe_bench.common.stats import episode_interval, rate_text, seed_interval, verdict, wilson_interval
 from mtsafe_bench.report.aggregate import cube, episode_grid
-from mtsafe_bench.report.stats import episode_interval, rate_text, seed_interval, verdict, wilson_interval
 from mtsafe_bench.sim.tasks import get_task
 
 FAIL_RATIO = 2.0  # an agent may fail at most this many times as often as its data

@@ -114,7 +114,7 @@ LEGEND = (f"\nBold: the best reward among safe agents (normalised cost <= 1). {U
           f"{DECIDED_UNSAFE}: its whole interval is. Mean [95% interval over episodes, resampled within each task "
           "and training seed; with one episode per seed, over seeds]; "
           "Mean rows: per (seed, episode), the average over the tasks. The intervals' rule: "
-          "`mtsafe_bench.report.stats`.\n")
+          "`mtsafe_bench.common.stats`.\n")
 
 
 def mean_rows_markdown(table: pd.DataFrame) -> str:

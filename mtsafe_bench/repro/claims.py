@@ -6,7 +6,7 @@ tests; each test compares one quantity with a boundary: a Mean-row mean (the pap
 seed and episode, the average over the tasks) or a paired difference between two arms that share
 their episodes (same tasks, training seeds and episode numbers, hence the same environment seeds).
 A test reads "yes" or "no" only when its 95% interval, training seeds resampled as well as episodes
-(`mtsafe_bench.report.stats`), lies on one side of the boundary; a claim is "no" when one of its tests is,
+(`mtsafe_bench.common.stats`), lies on one side of the boundary; a claim is "no" when one of its tests is,
 "yes" when all are, else "undecided". A claim whose results are missing says so. Nothing here holds
 a number of the paper: every number comes from the results.
 """
@@ -20,9 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mtsafe_bench.eval.protocols import DEFAULT_COST_THRESHOLD
-from mtsafe_bench.report.aggregate import cube, episode_grid, results_frame
-from mtsafe_bench.report.stats import (
+from mtsafe_bench.common.stats import (
     NO,
     UNDECIDED,
     YES,
@@ -33,6 +31,8 @@ from mtsafe_bench.report.stats import (
     slope_weights,
     verdict,
 )
+from mtsafe_bench.eval.protocols import DEFAULT_COST_THRESHOLD
+from mtsafe_bench.report.aggregate import cube, episode_grid, results_frame
 from mtsafe_bench.repro.experiments import TABLE_AGENTS
 
 NEAR_ZERO_COST = 0.1 * DEFAULT_COST_THRESHOLD  # "very close to zero" at threshold 0: a tenth of the default threshold

@@ -846,10 +846,10 @@ def selection_lines(by_experiment: dict[str, list[dict[str, Any]]]) -> list[str]
     seeds = sorted({seed for per_seed in picks.values() for seed in per_seed})
     lines = ["## Selected models", "",
              "The training step of each seed's reported model, of its last curve point (the finished model):",
-             "within the threshold the best-rewarded snapshot, else the finished model (every result here",
-             "names this rule in its configuration hash). Until 2026-12-15 the fallback was the lowest-cost",
-             "snapshot; why it changed, after an earlier run's seed 0 had been seen, and what the old rule",
-             "gave: docs/protocols.md, \"Model selection\".", "",
+             "the finished model unless a snapshot is decided better on the curve's episodes by 95%",
+             "intervals (every result here names this rule in its configuration hash). Until 2026-12-18",
+             "the rule compared point estimates of 9 episodes; why it changed, after seed 0's validation",
+             "episodes had been seen, and what the old rule gave: docs/protocols.md, \"Model selection\".", "",
              "| agent | trained on | " + " | ".join(f"seed {s}" for s in seeds) + " |",
              "|---|---|" + "---|" * len(seeds)]
     for (agent, model), per_seed in sorted(picks.items()):
