@@ -1,9 +1,12 @@
-"""The raw points of the scaling curves (benchmarks/imitation_gap.py) and their figure."""
+"""The benchmarks' diagnostics: the raw points of the scaling curves (benchmarks/imitation_gap.py)
+and their figure, the validation curve and the steering probe's fit."""
 
 import importlib.util
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,3 +53,30 @@ def test_the_figures_draw_a_series_per_agent_and_setting(tmp_path, capsys):
     assert (tmp_path / "agent_scaling_data.png").stat().st_size > 0
     assert "agent_scaling_data.png (4 series)" in out  # 8000 steps (the preset's), 2000, 4000; 2 tasks
     assert "agent_scaling_steps.png (1 series)" in out  # mtcdt at 100 trajectories: 2000, 4000, 8000
+
+
+def test_the_validation_curve_counts_the_episodes_every_file_holds(tmp_path, monkeypatch, capsys):
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    curve = load("validation_curve")
+    files = []
+    for step, failures in ((3000, 2), (6000, 0)):
+        path = tmp_path / f"{step}.jsonl"
+        episodes = range(4 if step == 3000 else 3)  # episode 3 only in the first: left out
+        records = [{"task": "EasyMean", "threshold": 25.0, "episode": e, "cost": 35.0 * (e < failures), "reward": 100.0,
+                    "failure": "off_road_straight" if e < failures else "", "arrived": e >= failures,
+                    "truncated": False} for e in episodes]
+        path.write_text("".join(json.dumps(r) + "\n" for r in records))
+        files.append(f"{step}={path}")
+    monkeypatch.setattr(sys, "argv", ["validation_curve.py", *files, "--out", str(tmp_path / "curve.png")])
+    curve.main()
+    printed = capsys.readouterr().out
+    assert "3000 Easy   failed 2/3 = 67%" in printed and "6000 Easy   failed 0/3 = 0%" in printed
+    assert (tmp_path / "curve.png").stat().st_size > 0
+
+
+def test_the_steering_probe_recovers_a_known_control_law():
+    probe = load("steering_probe")
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(200, 2))
+    coef, r2 = probe.fit(features, -0.8 * features[:, 0] - 0.2 * features[:, 1] + 0.05)
+    assert np.allclose(coef, [-0.8, -0.2]) and r2 > 0.999
