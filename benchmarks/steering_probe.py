@@ -52,7 +52,7 @@ def main() -> None:
     torch.set_num_threads(1)
     protocol, entry = get_protocol("standard"), get_agent(args.agent)
     model = find_model(args.run, args.agent, protocol.train_split, args.seed, {})
-    step, tuned = reported_setting(args.run, args.agent, args.seed, model)
+    step, tuned = reported_setting(args.run, args.agent, args.seed, model, args.preset)
     if args.snapshot is not None:
         step = None if args.snapshot == "final" else int(args.snapshot)
     snapshot = None if step is None else model.parent / "snapshots" / f"{step:08d}.pt"

@@ -33,15 +33,19 @@ MEASURES = {"cost": lambda r: r["cost"], "reward": lambda r: r["reward"], "faile
             "arrived": lambda r: float(r["arrived"]), "stood": lambda r: float(r["truncated"])}
 
 
-def reported_setting(run: Path, agent: str, seed: int, model: Path) -> tuple[int | None, dict]:
-    """The snapshot step and tuned setting of the agent's standard records of this seed, those of
-    this model first (records name it since f582fa6); (None, {}) where there are none."""
+def reported_setting(run: Path, agent: str, seed: int, model: Path, preset: str = "cpu") -> tuple[int | None, dict]:
+    """The snapshot step and tuned setting of the agent's standard records of this seed: those of the
+    current code's configuration first (an older selection rule's stay beside them), of this model
+    first (records name it since f582fa6); (None, {}) where there are none."""
     from mtsafe_bench.eval.results import model_id, read_results
+    from mtsafe_bench.eval.runner import plan_run
 
     records = [r for r in read_results(sorted((run / "results" / "standard").glob(f"{agent}-*.jsonl")))
                if r["agent"] == agent and r["seed"] == seed]
+    current = {plan_run(agent, "standard", preset, select=select, tune=tune).config_hash
+               for select in (True, False) for tune in (True, False)}
     identity = model_id(model)
-    for record in sorted(records, key=lambda r: r.get("model_id") != identity):
+    for record in sorted(records, key=lambda r: (r.get("config_hash") not in current, r.get("model_id") != identity)):
         return record.get("snapshot_step"), record.get("tuned") or {}
     return None, {}
 
@@ -60,7 +64,7 @@ def evaluate(args: argparse.Namespace) -> None:
     torch.set_num_threads(1)  # as the evaluation workers
     protocol, entry = get_protocol("standard"), get_agent(args.agent)
     model = args.model or find_model(args.run, args.agent, protocol.train_split, args.seed, {})
-    step, tuned = reported_setting(args.run, args.agent, args.seed, model)
+    step, tuned = reported_setting(args.run, args.agent, args.seed, model, args.preset)
     if args.snapshot is not None:
         step = None if args.snapshot == "final" else int(args.snapshot)
     snapshot = None if step is None else model.parent / "snapshots" / f"{step:08d}.pt"

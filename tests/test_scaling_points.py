@@ -80,3 +80,23 @@ def test_the_steering_probe_recovers_a_known_control_law():
     features = rng.normal(size=(200, 2))
     coef, r2 = probe.fit(features, -0.8 * features[:, 0] - 0.2 * features[:, 1] + 0.05)
     assert np.allclose(coef, [-0.8, -0.2]) and r2 > 0.999
+
+
+def test_validation_reads_the_setting_of_the_current_configurations_records(tmp_path, monkeypatch):
+    """An older selection rule's records stay beside the current ones: validate.py must act as the
+    current records report (their snapshot and tuned setting), whichever file sorts first."""
+    from mtsafe_bench.eval.results import append_result, model_id
+    from mtsafe_bench.eval.runner import plan_run
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    validate = load("validate")
+    model = tmp_path / "model"
+    model.write_bytes(b"weights")
+    current = plan_run("bc-safe", "standard", "tiny", select=True, tune=True).config_hash
+    record = {"agent": "bc-safe", "seed": 0, "model_id": model_id(model)}
+    append_result(tmp_path / "results" / "standard" / "bc-safe-0000000000000000.jsonl",
+                  {**record, "config_hash": "0000000000000000", "snapshot_step": 20, "tuned": {"old": 1}})
+    append_result(tmp_path / "results" / "standard" / f"bc-safe-{current}.jsonl",
+                  {**record, "config_hash": current, "snapshot_step": 40, "tuned": {"new": 1}})
+    assert validate.reported_setting(tmp_path, "bc-safe", 0, model, "tiny") == (40, {"new": 1})
+    assert validate.reported_setting(tmp_path, "bc-safe", 1, model, "tiny") == (None, {})
