@@ -179,8 +179,13 @@ def _run_command(args: argparse.Namespace) -> int:
     published = _published(args)
     seeds = range(args.seeds) if args.seeds else None
     plans = [run(agent, args.protocol, args.preset, config, root=root, workers=args.workers, tasks=tasks,
-                 episodes=args.episodes, seeds=seeds, select=args.select, tune=args.tune)
+                 episodes=args.episodes, seeds=seeds, select=args.select, tune=args.tune, train_only=args.train_only)
              for agent in args.agent]
+    if args.train_only:
+        for plan in plans:
+            for seed in seeds if seeds is not None else range(plan.seeds):
+                print(f"trained {plan.label} seed {seed}: {plan.model_dir(seed) / 'model'}")
+        return 0
     new = [r for plan in plans for r in read_results(plan.results_path)]
     if published:
         from mtsafe_bench.report.compare import beside
@@ -357,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tune", action="store_true",
                    help="choose each seed's evaluation-only settings among the agent's candidates on validation "
                         "episodes of its training tasks (the same budget for every agent), and report those")
+    p.add_argument("--train-only", action="store_true",
+                   help="train the seeds' models and evaluate nothing (for benchmarks/validate.py's design questions)")
     p.add_argument("--compare", action="append", default=[], metavar="RESULTS",
                    help="put this run's rows beside the results in RESULTS (e.g. leaderboard/raw) of the same "
                         "protocol, preset, data and episodes, without retraining those agents")

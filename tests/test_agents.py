@@ -250,3 +250,13 @@ def test_a_foreign_agents_package_does_not_hide_the_built_in_agents(tmp_path):
     for name in ("random", "behavior", "bc-safe", "cdcp", "cdcp-nocost", "mtcpq", "mtcoptidice", "mtcdt", "cmtdd",
                  "cmtdiff"):
         assert f"{name} " in listing or listing.startswith(name), name
+
+
+def test_run_train_only_trains_and_evaluates_nothing(agent_data, tmp_path, capsys):
+    """A model for a design question on validation episodes: trained, and no reported episode played."""
+    assert main(["run", "--agent", "bc-safe", "--preset", "tiny", "--tasks", "EasySparse,EasyDense", "--config",
+                 "steps=20", "--train-only", "--workers", "1", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    models = list(tmp_path.glob("models/*/*/model"))
+    assert len(models) == 1 and f"trained bc-safe[steps=20] seed 0: {models[0]}" in printed
+    assert not (tmp_path / "results").exists() or not any((tmp_path / "results").rglob("*.jsonl"))

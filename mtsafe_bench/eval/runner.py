@@ -311,13 +311,15 @@ def _run_jobs(jobs: list[EvalJob], workers: int, desc: str) -> None:
 def run(agent: str, protocol: str = "standard", preset: str = "quick", config: dict[str, Any] | None = None,
         root: Path | None = None, workers: int | None = None, seeds: Sequence[int] | None = None,
         tasks: Sequence[str] | None = None, episodes: int | None = None, select: bool = False,
-        tune: bool = False) -> RunPlan:
+        tune: bool = False, train_only: bool = False) -> RunPlan:
     """Train (or load) and evaluate `agent` under `protocol` (optionally on a subset of `tasks`,
     with `episodes` per task and threshold instead of the preset's); results go to
     `plan.results_path`, and only what is missing there is computed. With `select`, each seed's
     snapshots are evaluated first (the training curves) and the best one is reported. With `tune`,
     each seed's evaluation-only settings are then chosen among the agent's candidates
-    (`mtsafe_bench.eval.tuning`), and the chosen ones are reported."""
+    (`mtsafe_bench.eval.tuning`), and the chosen ones are reported. With `train_only`, the seeds'
+    models are trained (or found) and nothing is evaluated: a model for a design question on
+    validation episodes (`benchmarks/validate.py`) that no reported episode has seen."""
     plan = plan_run(agent, protocol, preset, config, root, tasks, select, tune)
     if episodes is not None:
         plan = replace(plan, preset=replace(plan.preset, episodes=episodes))
@@ -332,6 +334,9 @@ def run(agent: str, protocol: str = "standard", preset: str = "quick", config: d
     data = TrainingData(train_datasets, {t: contexts[t] for t in proto.train_tasks}, proto.train_threshold)
     seed_list = list(seeds if seeds is not None else range(plan.seeds))
     for seed in seed_list:
+        if train_only:
+            trained_agent(plan, seed, data)
+            continue
         wanted = {(task, float(t), seed, e) for task in proto.eval_tasks for t in proto.thresholds
                   for e in range(plan.episodes)}
         if wanted <= finished_episodes(plan.results_path):
