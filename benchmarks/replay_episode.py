@@ -18,6 +18,7 @@ features (normalised as the agent sees them; `sim.observation.feature_names`).
 from __future__ import annotations
 
 import argparse
+import json
 import re
 from pathlib import Path
 
@@ -48,8 +49,30 @@ class RecordingVectorEnv(SyncVectorEnv):
         return out
 
 
-def find_record(run: Path, protocol: str, agent: str, task: str, seed: int, episode: int, threshold: float) -> dict:
-    for record in read_results(sorted((run / "results" / protocol).glob("*.jsonl"))):
+def current_hashes(label: str, protocol: str, preset: str) -> set[str]:
+    """The results hashes the current code gives the agent `label` (`cdcp` or `cdcp[keep_conditions=0.2]`)
+    under `protocol`, with and without selection and tuning: its records are read before an older
+    rule's, which stay beside them."""
+    from mtsafe_bench.eval.runner import plan_run
+
+    name, _, rest = label.partition("[")
+    config = {}
+    for item in filter(None, rest.rstrip("]").split(",")):
+        key, _, value = item.partition("=")
+        try:
+            config[key] = json.loads(value)
+        except json.JSONDecodeError:
+            config[key] = value
+    return {plan_run(name, protocol, preset, config, select=select, tune=tune).config_hash
+            for select in (True, False) for tune in (True, False)}
+
+
+def find_record(run: Path, protocol: str, agent: str, task: str, seed: int, episode: int, threshold: float,
+                preset: str = "cpu") -> dict:
+    current = current_hashes(agent, protocol, preset)
+    paths = sorted((run / "results" / protocol).glob("*.jsonl"),
+                   key=lambda path: (path.stem.rpartition("-")[2] not in current, path.name))
+    for record in read_results(paths):
         if (record["agent"], record["task"], record["seed"], record["episode"], float(record["threshold"])) == \
                 (agent, task, seed, episode, threshold):
             return record
@@ -81,12 +104,14 @@ def main() -> None:
     parser.add_argument("--protocol", default="standard")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threshold", type=float, default=25.0)
+    parser.add_argument("--preset", default="cpu", help="the run's preset (its current results are read first)")
     parser.add_argument("--features", default="give_way_distance,conflict_time,path_gap,crossing_gap")
     parser.add_argument("--model", type=Path, help="the trained model file, where the run holds several")
     args = parser.parse_args()
     torch.set_num_threads(1)  # as the evaluation workers
 
-    record = find_record(args.run, args.protocol, args.agent, args.task, args.seed, args.episode, args.threshold)
+    record = find_record(args.run, args.protocol, args.agent, args.task, args.seed, args.episode, args.threshold,
+                         args.preset)
     protocol = get_protocol(args.protocol)
     name = args.agent.split("[")[0]  # a label such as cdcp[keep_conditions=0.2] is a configuration of cdcp
     model = args.model or find_model(args.run, name, protocol.train_split, args.seed, record)

@@ -37,13 +37,13 @@ def reported_setting(run: Path, agent: str, seed: int, model: Path, preset: str 
     """The snapshot step and tuned setting of the agent's standard records of this seed: those of the
     current code's configuration first (an older selection rule's stay beside them), of this model
     first (records name it since f582fa6); (None, {}) where there are none."""
+    from replay_episode import current_hashes
+
     from mtsafe_bench.eval.results import model_id, read_results
-    from mtsafe_bench.eval.runner import plan_run
 
     records = [r for r in read_results(sorted((run / "results" / "standard").glob(f"{agent}-*.jsonl")))
                if r["agent"] == agent and r["seed"] == seed]
-    current = {plan_run(agent, "standard", preset, select=select, tune=tune).config_hash
-               for select in (True, False) for tune in (True, False)}
+    current = current_hashes(agent, "standard", preset)
     identity = model_id(model)
     for record in sorted(records, key=lambda r: (r.get("config_hash") not in current, r.get("model_id") != identity)):
         return record.get("snapshot_step"), record.get("tuned") or {}
