@@ -18,7 +18,6 @@ features (normalised as the agent sees them; `sim.observation.feature_names`).
 from __future__ import annotations
 
 import argparse
-import json
 import re
 from pathlib import Path
 
@@ -53,16 +52,11 @@ def current_hashes(label: str, protocol: str, preset: str) -> set[str]:
     """The results hashes the current code gives the agent `label` (`cdcp` or `cdcp[keep_conditions=0.2]`)
     under `protocol`, with and without selection and tuning: its records are read before an older
     rule's, which stay beside them."""
+    from mtsafe_bench.cli import _parse_config
     from mtsafe_bench.eval.runner import plan_run
 
     name, _, rest = label.partition("[")
-    config = {}
-    for item in filter(None, rest.rstrip("]").split(",")):
-        key, _, value = item.partition("=")
-        try:
-            config[key] = json.loads(value)
-        except json.JSONDecodeError:
-            config[key] = value
+    config = _parse_config([item for item in rest.rstrip("]").split(",") if item], None)
     return {plan_run(name, protocol, preset, config, select=select, tune=tune).config_hash
             for select in (True, False) for tune in (True, False)}
 

@@ -54,7 +54,7 @@ def evaluate(args: argparse.Namespace) -> None:
     import torch
     from replay_episode import find_model  # the same model lookup
 
-    from mtsafe_bench.cli import _resolve_tasks
+    from mtsafe_bench.cli import _parse_config, _resolve_tasks
     from mtsafe_bench.eval.evaluation import evaluate_batch
     from mtsafe_bench.eval.protocols import get_protocol
     from mtsafe_bench.eval.registry import get_agent
@@ -68,7 +68,7 @@ def evaluate(args: argparse.Namespace) -> None:
     if args.snapshot is not None:
         step = None if args.snapshot == "final" else int(args.snapshot)
     snapshot = None if step is None else model.parent / "snapshots" / f"{step:08d}.pt"
-    overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.config)}
+    overrides = _parse_config(args.config, None)  # JSON values, else text (sampler=ddim), as `run --config`
     unknown = sorted(set(overrides) - entry.cls.EVAL_KEYS)
     if unknown:
         raise SystemExit(f"--config takes evaluation-only settings of {args.agent} "

@@ -94,12 +94,17 @@ def episode_scores(records: list[dict[str, Any]]) -> dict[int, dict[str, dict[tu
     """Per training step: the DSRL-normalised reward and the cost of each (task, episode)."""
     curves: dict[int, dict[str, dict[tuple, float]]] = {}
     for r in records:
-        span = r["reward_max"] - r["reward_min"]
         point = curves.setdefault(int(r["train_step"]), {"reward": {}, "cost": {}})
         key = (r["task"], r["episode"])
-        point["reward"][key] = (r["reward"] - r["reward_min"]) / span if span else 0.0
+        point["reward"][key] = normalised_reward(r)
         point["cost"][key] = r["cost"]
     return curves
+
+
+def normalised_reward(record: dict[str, Any]) -> float:
+    """The episode's DSRL-normalised reward (0 at its task's worst data episode, 1 at its best)."""
+    span = record["reward_max"] - record["reward_min"]
+    return (record["reward"] - record["reward_min"]) / span if span else 0.0
 
 
 def decided_above(values: list[float], boundary: float) -> bool:
@@ -115,9 +120,8 @@ def mean_scores(records: list[dict[str, Any]], key: Callable[[dict[str, Any]], H
     """(mean DSRL-normalised reward, mean cost) of the records grouped by `key`."""
     grouped: dict[Hashable, dict[str, list[float]]] = {}
     for r in records:
-        span = r["reward_max"] - r["reward_min"]
         entry = grouped.setdefault(key(r), {"reward": [], "cost": []})
-        entry["reward"].append((r["reward"] - r["reward_min"]) / span if span else 0.0)
+        entry["reward"].append(normalised_reward(r))
         entry["cost"].append(r["cost"])
     return {k: (float(np.mean(v["reward"])), float(np.mean(v["cost"]))) for k, v in grouped.items()}
 
