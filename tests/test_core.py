@@ -386,11 +386,22 @@ def test_holding_the_vehicles_in_arrays_across_substeps_changes_no_bit(task, mon
 
         patch.setattr(FastRoad, "_enforce_on_arrays", on_objects)
         assert episodes() == held
+    with monkeypatch.context() as patch:  # a car fed in or towed away: its rows added or dropped, against gathering
+        adopted = []
+        append = SpatialRoad.append_vehicle
+        patch.setattr(SpatialRoad, "append_vehicle", lambda self, vehicle, current: adopted.append(
+            current is not None) or append(self, vehicle, current))
+        assert episodes() == held and any(adopted)
+        patch.setattr(SpatialRoad, "append_vehicle", lambda self, vehicle, current: self.vehicles.append(vehicle))
+        patch.setattr(SpatialRoad, "keep_vehicles", lambda self, kept: setattr(
+            self, "vehicles", [v for v, keep in zip(self.vehicles, kept, strict=True) if keep]))
+        assert episodes() == held
 
 
 def test_arrays_kept_between_steps_are_gathered_again_after_an_object_is_written(monkeypatch):
-    """The arrays of one step serve the next (gathered again only where cars came or went), unless a
-    vehicle's attribute is set in between: a car stopped by hand stays stopped."""
+    """The arrays of one step serve the next (a car fed in or towed away adds or drops its rows),
+    unless a vehicle's attribute is set in between: then all are gathered again, and a car stopped by
+    hand stays stopped."""
     from mtsafe_bench.sim.traffic_arrays import TrafficArrays
 
     env = gym.make("mtsafe_bench/EasyMean-v0").unwrapped
@@ -398,7 +409,8 @@ def test_arrays_kept_between_steps_are_gathered_again_after_an_object_is_written
     driver = RuleBasedDriver()
     gathered = []
     gather = TrafficArrays.gather.__func__
-    counting = classmethod(lambda cls, *args: gathered.append(1) or gather(cls, *args))
+    counting = classmethod(lambda cls, vehicles, *args: (vehicles is env.road.vehicles and gathered.append(1))
+                           or gather(cls, vehicles, *args))  # a whole road's, not a new car's rows
     monkeypatch.setattr(TrafficArrays, "gather", counting)
     for _ in range(10):
         env.step(driver.act(env))

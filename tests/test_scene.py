@@ -109,7 +109,7 @@ def test_the_env_computes_the_compiled_scene_and_the_objects_simulation_the_refe
 def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(monkeypatch):
     """The scene takes the other vehicles and their route rows from the road's held arrays where
     they still equal the objects (`SpatialRoad.current_arrays`): the same bits as gathering them from
-    the objects, and the arrays are used on most steps (not after a spawn or a tow), on Hard's
+    the objects, and the arrays are used on almost every step (a spawn or a tow adds or drops rows), on Hard's
     densest traffic."""
     from mtsafe_bench.sim.traffic import SpatialRoad
 
@@ -128,4 +128,4 @@ def test_the_scene_read_from_the_held_arrays_is_the_scene_read_from_the_objects(
         assert np.array_equal(from_arrays.observation, from_objects.observation)
         assert np.array_equal(from_arrays.others.positions, from_objects.others.positions)
         assert np.array_equal(from_arrays.others.speeds, from_objects.others.speeds)
-    assert held > 40
+    assert held > 90

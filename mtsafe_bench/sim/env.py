@@ -166,6 +166,7 @@ class SafeDrivingEnv(AbstractEnv):
         lane = lanes[lane_id]
         if not self._clear_of_others(lane, s, positions):
             return False
+        current = self.road.current_arrays()  # before the new car's writes mark them stale
         speed = float(self.np_random.uniform(0.6, 0.9)) * lane.speed_limit
         vehicle = TrafficVehicle(self.road, lane.position(s, 0.0), lane.heading_at(s), speed,
                                  params=self.traffic_params)
@@ -173,7 +174,7 @@ class SafeDrivingEnv(AbstractEnv):
         vehicle.route = [(*road, lane_id)] + [(a, b, None) for a, b in path[road_index + 1:]]
         vehicle.target_lane_index = (*road, lane_id)
         vehicle.randomize_behavior()
-        self.road.vehicles.append(vehicle)
+        self.road.append_vehicle(vehicle, current)
         return True
 
     def _populate_traffic(self) -> None:
@@ -217,7 +218,7 @@ class SafeDrivingEnv(AbstractEnv):
         self._clocked = clocked
         if towed:
             kept = [id(v) not in towed for v in vehicles]
-            road.vehicles = [v for v, keep in zip(vehicles, kept, strict=True) if keep]
+            road.keep_vehicles(kept)
             positions = None if positions is None else positions[kept]
         if len(road.vehicles) - 1 < self.target_vehicles and self.np_random.uniform() < 0.5:
             path = self._traffic_paths[int(self.np_random.integers(len(self._traffic_paths)))]

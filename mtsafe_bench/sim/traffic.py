@@ -334,6 +334,25 @@ class SpatialRoad(Road):
             return None
         return held
 
+    def append_vehicle(self, vehicle, current: TrafficArrays | None) -> None:
+        """Add a vehicle after the others. `current`: `current_arrays()` from before the vehicle was
+        made (its own attribute writes mark the arrays stale); arrays that were current take its rows
+        (`TrafficArrays.with_vehicle`) instead of being gathered again."""
+        self.vehicles.append(vehicle)
+        if current is not None and current is self._held and type(vehicle) is TrafficVehicle:
+            self._refresh_members()
+            self._held = current.with_vehicle(vehicle, TrafficVehicle, RoadArrays.of(self.network), self._searchable)
+            self._stale = False
+
+    def keep_vehicles(self, kept: list[bool]) -> None:
+        """Keep only the vehicles marked `kept` (the others towed away); current arrays drop the
+        others' rows (`TrafficArrays.without`) instead of being gathered again."""
+        current = self.current_arrays()
+        self.vehicles = [v for v, keep in zip(self.vehicles, kept, strict=True) if keep]
+        if current is not None:
+            self._refresh_members()
+            self._held = current.without(np.array(kept, dtype=bool), self._searchable)
+
     def terminal_rows(self, arrays: RoadArrays) -> np.ndarray:
         """Per lane row of `arrays`, whether its road leads nowhere (traffic leaves the map there)."""
         cached = self.__dict__.get("_terminal_rows")

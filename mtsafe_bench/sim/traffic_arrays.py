@@ -3,8 +3,9 @@
 `sim.traffic.SpatialRoad` gathers its vehicles into a `TrafficArrays`, runs the kernels of every
 substep on it, the right of way included, and writes it back into highway-env's objects
 (`scatter`) at the end of an environment step (`SafeDrivingEnv._simulate`), or at once where nobody
-asked the road to hold it. The next step starts from the same arrays unless cars came or went or
-an object was written in between (`traffic.TrackedWrites`); then they are gathered again. A
+asked the road to hold it. The next step starts from the same arrays unless an object was written
+in between (`traffic.TrackedWrites`); then they are gathered again. A car fed in or towed away
+adds or drops its rows (`with_vehicle`, `without`). A
 vehicle's road following at a lane's end reads and writes that one vehicle (`follow_road`).
 """
 
@@ -115,6 +116,66 @@ class TrafficArrays:
             target_speeds=np.array([getattr(e, "target_speed", 0.0) if i < len(vehicles) else 0.0
                                     for i, e in enumerate(entities)], dtype=np.float64),
             searchable=searchable,
+        )
+
+    def with_vehicle(self, vehicle, traffic_class: type, arrays: RoadArrays, searchable: np.ndarray) -> TrafficArrays:
+        """These arrays with one more vehicle after the others (a car fed in): its rows as `gather`
+        makes them, so that the arrays stay equal to the objects without gathering them all again.
+        `searchable`: the road's, for the entities with the new vehicle."""
+        n = len(self.vehicles)
+        new = TrafficArrays.gather([vehicle], [], traffic_class, arrays, searchable[n:n + 1])
+        is_traffic = len(new.traffic) == 1
+        width = max(self.route_spec.shape[1], new.route_spec.shape[1])
+
+        def widen(spec: np.ndarray) -> np.ndarray:
+            if spec.shape[1] == width:
+                return spec
+            wide = np.full((spec.shape[0], width, 2), -1, dtype=np.int64)
+            wide[:, :spec.shape[1]] = spec
+            return wide
+
+        def per_entity(mine: np.ndarray, its: np.ndarray) -> np.ndarray:
+            return np.concatenate([mine[:n], its, mine[n:]])
+
+        def per_traffic(mine: np.ndarray, its: np.ndarray) -> np.ndarray:
+            return np.concatenate([mine, its]) if is_traffic else mine
+
+        return TrafficArrays(
+            vehicles=[*self.vehicles, vehicle], objects=list(self.objects),
+            state=np.concatenate([self.state, new.state]), lanes=np.concatenate([self.lanes, new.lanes]),
+            targets=np.concatenate([self.targets, new.targets]), timers=np.concatenate([self.timers, new.timers]),
+            traffic=np.append(self.traffic, n) if is_traffic else self.traffic.copy(),
+            slots=[*self.slots, len(self.traffic) if is_traffic else -1],
+            slot_rows=np.append(self.slot_rows, len(self.traffic) if is_traffic else -1),
+            lane_changing=per_traffic(self.lane_changing, new.lane_changing),
+            action_params=per_traffic(self.action_params, new.action_params),
+            mobil_params=per_traffic(self.mobil_params, new.mobil_params),
+            route_lanes=per_traffic(self.route_lanes, new.route_lanes),
+            route_spec=per_traffic(widen(self.route_spec), widen(new.route_spec)),
+            route_count=per_traffic(self.route_count, new.route_count),
+            points=per_entity(self.points, new.points), headings=per_entity(self.headings, new.headings),
+            speeds=per_entity(self.speeds, new.speeds), body=per_entity(self.body, new.body),
+            target_speeds=per_entity(self.target_speeds, new.target_speeds), searchable=searchable,
+        )
+
+    def without(self, kept: np.ndarray, searchable: np.ndarray) -> TrafficArrays:
+        """These arrays less the vehicles not `kept` (a bool per vehicle: those towed away), the
+        others in their order. `searchable`: the road's, for the entities left."""
+        entities = np.concatenate([kept, np.ones(len(self.objects), dtype=bool)])
+        renumbered = np.cumsum(kept) - 1  # a kept vehicle's new index
+        kept_traffic = kept[self.traffic]
+        traffic = renumbered[self.traffic[kept_traffic]]
+        slot_rows = np.full(int(kept.sum()), -1, dtype=np.int64)
+        slot_rows[traffic] = np.arange(len(traffic))
+        return TrafficArrays(
+            vehicles=[v for v, keep in zip(self.vehicles, kept.tolist(), strict=True) if keep],
+            objects=list(self.objects), state=self.state[kept], lanes=self.lanes[kept], targets=self.targets[kept],
+            timers=self.timers[kept], traffic=traffic, slots=slot_rows.tolist(), slot_rows=slot_rows,
+            lane_changing=self.lane_changing[kept_traffic], action_params=self.action_params[kept_traffic],
+            mobil_params=self.mobil_params[kept_traffic], route_lanes=self.route_lanes[kept_traffic],
+            route_spec=self.route_spec[kept_traffic], route_count=self.route_count[kept_traffic],
+            points=self.points[entities], headings=self.headings[entities], speeds=self.speeds[entities],
+            body=self.body[entities], target_speeds=self.target_speeds[entities], searchable=searchable,
         )
 
     def describes(self, vehicles: list, objects: list) -> bool:
