@@ -247,7 +247,14 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             _data_folder()
     if args.dry_run:
         from mtsafe_bench.eval.results import cpu_model, read_results
-        from mtsafe_bench.repro.reproduce import JOB_LOG, episode_lengths, finished_jobs, job_factor, machine_factor
+        from mtsafe_bench.repro.reproduce import (
+            JOB_LOG,
+            RECENT_JOBS,
+            episode_lengths,
+            finished_jobs,
+            job_factor,
+            machine_factor,
+        )
 
         jobs_log = read_results(root / JOB_LOG)
         done = finished_jobs(jobs, args.preset, jobs_log)
@@ -265,8 +272,9 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             print(f"{job.label:42s} train ~{cost['train_s'] / 60:6.1f} min  evaluate ~{cost['eval_s'] / 60:6.1f} min"
                   f"  for {used}")
         hours = (total["train_s"] + total["eval_s"]) / 3600
-        scaled = (f"; scaled by how the {timed} finished jobs on this CPU ({cpu_model()}) did against their "
-                  f"estimates, x {factor:.2f} on average, each agent class by its own where it has some" if timed
+        scaled = (f"; scaled by how the latest finished jobs on this CPU ({cpu_model()}) did against their "
+                  f"estimates: each agent class by its own latest {RECENT_JOBS} where it has some, else by the "
+                  f"latest {timed} of all (x {factor:.2f})" if timed
                   else f"; no finished job on this CPU ({cpu_model()}) to scale them by yet")
         print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments, {len(done)} finished; the rest "
               f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers"

@@ -215,6 +215,8 @@ def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
     assert machine_factor(log, "Fast CPU") == (0.5, 1)
     assert machine_factor(log, "Other CPU") == (1.0, 0)
     assert machines_line(log) == "Fast CPU (2 jobs), Slow CPU (2 jobs), an unrecorded CPU (1 job)"
+    newer = [{"job": f"cdcp s{i}", "seconds": 100.0, "estimate_s": 100.0, "machine": "Slow CPU"} for i in range(4)]
+    assert machine_factor([*log, *newer], "Slow CPU", "CDCPAgent") == (1.0, 4)  # the latest jobs only
 
 
 def test_the_power_lines_say_what_deciding_a_claim_would_take():

@@ -264,18 +264,23 @@ OUT_OF_REACH = 100
 # A job that took less found its work done (a resumed run; logs before `recorded_episodes` estimated
 # such a job in full): it says nothing about the machine's speed.
 WORKED_SECONDS = 60.0
+# Only the latest jobs scale an estimate: older ones ran older code (5 DDIM steps, other presets) and
+# were estimated by older rules, and the cpu reproduction's first jobs took 3-5x their estimates where
+# those of 2026-12-22 took 1.5x.
+RECENT_JOBS = 4
 
 
 def machine_factor(jobs_log: Sequence[dict[str, Any]], machine: str, family: str | None = None) -> tuple[float, int]:
-    """How long the finished jobs on this CPU model took against their estimates (their seconds over
-    their estimated seconds, summed), and how many there were; (1.0, 0) when none logged both. With
-    `family` (an agent class), its own jobs' where it has any: a planner's time is mostly torch's,
-    a task-ID baseline's mostly the simulator's, and a CPU may be slower at one than the other. The
-    step times the estimates use were measured on one machine (docs/performance.md)."""
+    """How long the latest finished jobs (`RECENT_JOBS`, in the log's order) on this CPU model took
+    against their estimates (their seconds over their estimated seconds, summed), and how many there
+    were; (1.0, 0) when none logged both. With `family` (an agent class), its own jobs' where it has
+    any: a planner's time is mostly torch's, a task-ID baseline's mostly the simulator's, and a CPU
+    may be slower at one than the other. The step times the estimates use were measured on one
+    machine (docs/performance.md)."""
     timed = [j for j in jobs_log if j.get("machine") == machine and (j.get("estimate_s") or 0) > 0
              and j.get("seconds", 0) >= WORKED_SECONDS]
     own = [j for j in timed if family is not None and job_family(j["job"]) == family]
-    chosen = own or timed
+    chosen = (own or timed)[-RECENT_JOBS:]
     if not chosen:
         return 1.0, 0
     return sum(j["seconds"] for j in chosen) / sum(j["estimate_s"] for j in chosen), len(chosen)
