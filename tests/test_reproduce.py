@@ -215,6 +215,10 @@ def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
     assert machine_factor(log, "Fast CPU") == (0.5, 1)
     assert machine_factor(log, "Other CPU") == (1.0, 0)
     assert machines_line(log) == "Fast CPU (2 jobs), Slow CPU (2 jobs), an unrecorded CPU (1 job)"
+    found_done = {"job": "cdcp s0", "seconds": 2.0, "estimate_s": 100.0, "machine": "Fast CPU"}  # a rerun's entry
+    resumed = {"job": "mtcpq s0", "seconds": 900.0, "estimate_s": 100.0, "machine": "Fast CPU"}  # most work there
+    assert machines_line([*log, found_done, resumed]) == ("Fast CPU (3 jobs), Slow CPU (1 job), "
+                                                          "an unrecorded CPU (1 job)")
     newer = [{"job": f"cdcp s{i}", "seconds": 100.0, "estimate_s": 100.0, "machine": "Slow CPU"} for i in range(4)]
     assert machine_factor([*log, *newer], "Slow CPU", "CDCPAgent") == (1.0, 4)  # the latest jobs only
 
@@ -304,7 +308,7 @@ def test_smoke_reproduction_writes_tables_and_curves_and_resumes(nine_tasks, tmp
     jobs_log = read_results(tmp_path / "run" / "jobs.jsonl")
     assert len(jobs_log) == 6  # each job logged once per run, with the CPU it ran on and its estimate
     assert all(j["machine"] == cpu_model() and j["estimate_s"] >= 0 for j in jobs_log)
-    assert f"the finished jobs ran on {cpu_model()} (6 jobs)" in (board / "README.md").read_text()
+    assert f"the finished jobs ran on {cpu_model()} (3 jobs)" in (board / "README.md").read_text()
     (board / "README.md").unlink()
     (board / "tables" / "table_of_superseded_results.md").write_text("stale")
     assert main([*args, "--tables-only"]) == 0  # the leaderboard again, from the results alone

@@ -306,9 +306,15 @@ def job_family(label: str) -> str:
 
 def machines_line(jobs_log: Sequence[dict[str, Any]]) -> str:
     """The CPU models the logged jobs ran on, with their counts (models trained on different CPUs
-    differ in their rounding; each is still one run of its seed)."""
-    counts: dict[str, int] = {}
+    differ in their rounding; each is still one run of its seed). A job counts once, on the machine
+    of its longest entry: a rerun logs again, in seconds, the jobs it finds done."""
+    longest: dict[Any, dict[str, Any]] = {}
     for entry in jobs_log:
+        kept = longest.get(entry.get("job"))
+        if kept is None or entry.get("seconds", 0.0) > kept.get("seconds", 0.0):
+            longest[entry.get("job")] = entry
+    counts: dict[str, int] = {}
+    for entry in longest.values():
         name = entry.get("machine", "an unrecorded CPU")
         counts[name] = counts.get(name, 0) + 1
     return ", ".join(f"{name} ({n} job{'s' if n != 1 else ''})" for name, n in sorted(counts.items())) or "-"
