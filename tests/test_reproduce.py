@@ -29,11 +29,12 @@ def test_jobs_cover_every_experiment_and_train_each_model_once():
     # standard and thresholds share the model; p_beta 0.8 is plain cdcp; few-shot trains on seen tasks only
     assert [e for e, _ in by_label["cdcp s0"].evaluations] == ["tables", "thresholds", "ablations", "p_beta"]
     assert "cdcp[keep_conditions=0.8] s0" not in by_label and "cdcp[keep_conditions=0.2] s1" in by_label
-    assert "cdcp[keep_conditions=0.2] s2" not in by_label and "cdcp s2" in by_label  # figures: 2 seeds at cpu
+    assert "cdcp[keep_conditions=0.2] s2" not in by_label and "cdcp s2" in by_label  # p_beta: 2 seeds at cpu
+    assert "cdcp-nogradsync s2" in by_label  # the ablations: the paper's 3
     fewshot = [job for job in jobs if ("fewshot", "fewshot") in job.evaluations]
     assert {job.agent for job in fewshot} == {"cdcp", "cmtdiff"} and all(len(j.evaluations) == 1 for j in fewshot)
-    # 6 table agents and the 2 few-shot models x 3 seeds; 3 ablations and 3 other p_betas x 2 seeds (at cpu)
-    assert len(jobs) == (len(TABLE_AGENTS) + 2) * 3 + (3 + 3) * 2
+    # 6 table agents, the 2 few-shot models and 3 ablations x 3 seeds; 3 other p_betas x 2 seeds (at cpu)
+    assert len(jobs) == (len(TABLE_AGENTS) + 2 + 3) * 3 + 3 * 2
     assert {job.seed for job in fewshot} == {0, 1, 2}
     # seed by seed, in experiment order within a seed: a stopped run has every experiment's seed 0
     assert [job.seed for job in jobs] == sorted(job.seed for job in jobs)

@@ -38,15 +38,16 @@ RAW_FOLDER = "raw"  # under a published leaderboard: the run's records its table
 # reproduce preset -> run preset (mtsafe_bench.eval.protocols.RUN_PRESETS)
 REPRODUCE_PRESETS = {"smoke": "smoke", "cpu": "cpu", "paper": "paper"}
 
-# Fewer training seeds for some experiments at a preset: at `cpu` the two figures (ablations, p_beta)
-# take 2 seeds; Tables I-IV keep the protocols' 3 (the paper's design), to stay near 8 hours of 2
-# cores (the dry run's estimate, docs/performance.md).
-SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"ablations": 2, "p_beta": 2}}
+# Fewer training seeds for some experiments at a preset: at `cpu` the p_beta figure takes 2 seeds;
+# Tables I-IV and the ablations keep the protocols' 3 (the paper's design), to stay near 8 hours of 2
+# cores (the dry run's estimate, docs/performance.md). The ablations had 2 until their nogradsync claim
+# stayed undecided on 20 episodes per task with the power estimate asking ~31.
+SEED_CAPS: dict[str, dict[str, int]] = {"cpu": {"p_beta": 2}}
 # Evaluation episodes per task (and threshold) and seed of some experiments at a preset, in place of
 # the run preset's: at `cpu` the paper's 10 everywhere. A planner's evaluation costs as much as its
 # training (~7 ms per environment step, and its tuned models often stand until the 1000-step horizon),
-# so the figures' claims, which the dry run's power says need 7 to 375 episodes per task, get 20
-# (2 seeds x 10), not more.
+# so the figures' claims, which the dry run's power says need 7 to 375 episodes per task, get 30 (the
+# ablations, 3 seeds x 10) or 20 (p_beta, 2 x 10), not more.
 EVALUATION_EPISODES: dict[str, dict[str, int]] = {"cpu": {"tables": 10, "thresholds": 10, "fewshot": 10,
                                                           "ablations": 10, "p_beta": 10}}
 
