@@ -235,7 +235,7 @@ def test_the_power_lines_say_what_deciding_a_claim_would_take():
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "cmtdd s2" in printed and "36 jobs of 5 experiments" in printed and "estimated" in printed
+    assert "cmtdd s2" in printed and "39 jobs of 5 experiments" in printed and "estimated" in printed
     assert not any(tmp_path.iterdir())
     # a model already trained under --out costs no training in the estimate
     from mtsafe_bench.eval.runner import plan_run
