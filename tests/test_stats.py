@@ -6,7 +6,7 @@ import pytest
 
 from mtsafe_bench.common.stats import NO, UNDECIDED, YES, all_of, episode_interval, iqm, seed_interval, verdict
 from mtsafe_bench.eval.evaluation import agent_seed
-from mtsafe_bench.report.aggregate import MixedResults, mean_row, results_frame
+from mtsafe_bench.report.aggregate import MixedResults, episode_grid, mean_row, results_frame
 
 
 def test_the_seeds_interval_sees_what_the_episodes_interval_cannot():
@@ -64,3 +64,16 @@ def test_the_agent_stream_is_not_the_traffic_stream():
     env_seed = 12345
     assert agent_seed(env_seed) == agent_seed(env_seed) != env_seed
     assert np.random.default_rng(agent_seed(env_seed)).random() != np.random.default_rng(env_seed).random()
+
+
+def test_a_seed_still_being_evaluated_does_not_cut_the_finished_seeds_down_to_its_episodes():
+    """Seeds 0 and 1 have 3 episodes on every task, seed 2 only its first (its evaluation runs): the
+    grid is seeds 0-1 x 3 episodes, not 3 seeds x 1 episode; with 2 of 3 done, seed 2 stays in."""
+    tasks = ("EasyMean", "HardMean")
+    records = [_record("x", t, s, e) for t in tasks for s in (0, 1) for e in range(3)]
+    records += [_record("x", t, 2, 0, arrived=False) for t in tasks]
+    grid = episode_grid(results_frame(records))
+    assert sorted(grid["seed"].unique()) == [0, 1] and grid["episode"].nunique() == 3
+    records += [_record("x", t, 2, 1, arrived=False) for t in tasks]
+    grid = episode_grid(results_frame(records))
+    assert sorted(grid["seed"].unique()) == [0, 1, 2] and sorted(grid["episode"].unique()) == [0, 1]

@@ -88,13 +88,22 @@ def _normalized(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 def episode_grid(group: pd.DataFrame) -> pd.DataFrame:
-    """The group's records on its complete grid: (seed, episode) pairs present on every task, and
-    only episodes present for every seed (a partial run never biases a row towards a subset)."""
+    """The group's records on its largest complete grid: (seed, episode) pairs present on every task,
+    and one set of episodes shared by every seed kept (a partial run never biases a row towards a
+    subset). A seed still being evaluated is left out where keeping it would cut the finished seeds
+    down to its episodes: seeds are taken in order of their complete episodes, and the prefix whose
+    seeds x shared episodes is largest (the most seeds on a tie) is the grid."""
     n_tasks = group["task"].nunique()
     per_pair = group.groupby(["seed", "episode"])["task"].nunique()
     pairs = per_pair[per_pair == n_tasks].reset_index()[["seed", "episode"]]
-    counts = pairs.groupby("episode")["seed"].nunique()
-    pairs = pairs[pairs["episode"].isin(counts[counts == pairs["seed"].nunique()].index)]
+    episodes_of = {seed: set(part["episode"]) for seed, part in pairs.groupby("seed")}
+    seeds = sorted(episodes_of, key=lambda seed: (-len(episodes_of[seed]), seed))
+    size, kept_seeds, kept_episodes, shared = 0, [], set(), None
+    for count, seed in enumerate(seeds, start=1):
+        shared = episodes_of[seed] if shared is None else shared & episodes_of[seed]
+        if shared and count * len(shared) >= size:
+            size, kept_seeds, kept_episodes = count * len(shared), seeds[:count], shared
+    pairs = pairs[pairs["seed"].isin(kept_seeds) & pairs["episode"].isin(kept_episodes)]
     return group.merge(pairs, on=["seed", "episode"])
 
 
