@@ -225,11 +225,14 @@ def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
 
 
 def test_the_power_lines_say_what_deciding_a_claim_would_take():
+    from mtsafe_bench.common.stats import Needed
     from mtsafe_bench.repro.reproduce import power_text
 
     assert power_text(None, 10, 60.0) == ""
-    assert power_text(15, 10, 60.0) == "; ~15 would decide it (~5 min of one core per arm)"
-    assert "out of reach" in power_text(505_621_312, 10, 60.0)
+    assert power_text(Needed(15, 3), 10, 60.0) == "; ~15 would decide it (~5 min of one core per arm)"
+    assert power_text(Needed(None, 7), 10, 60.0).endswith("the training seeds disagree); ~7 training seeds would "
+                                                          "decide it")
+    assert "out of reach" in power_text(Needed(505_621_312, 50_000_000), 10, 60.0)
 
 
 def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import binomtest, bootstrap, trim_mean
@@ -114,11 +115,36 @@ def all_of(verdicts: Sequence[str]) -> str:
     return YES if verdicts and all(v == YES for v in verdicts) else UNDECIDED
 
 
-def episodes_to_decide(low: float, high: float, estimate: float, boundary: float, episodes: int) -> int | None:
-    """Episodes per task that would shrink the interval (half-width ~ 1/sqrt(n)) until it clears the
-    boundary at the same estimate and spread; None when the estimate sits on the boundary."""
+@dataclass(frozen=True)
+class Needed:
+    """What would decide an undecided comparison at the same estimate and spread. `episodes`: per
+    task in all, at today's training seeds (None where more episodes alone cannot: the seeds
+    disagree by more than the distance to the boundary); `seeds`: training seeds that would, at
+    today's episodes per seed."""
+
+    episodes: int | None
+    seeds: int
+
+
+def design_to_decide(estimate: float, boundary: float, episode_interval: tuple[float, float],
+                     seeds_interval: tuple[float, float], seeds: int, episodes: int) -> Needed | None:
+    """Split the deciding interval's squared half-width into the training seeds' part and the
+    episodes' part, and solve each design for a half-width below the distance to the boundary.
+
+    The seeds-fixed interval gives the episodes' part e (shrinking as 1/episodes). Resampling S seeds
+    adds (S-1)/S of the seed means' variance, which holds e once more, so the deciding interval's
+    square is w = (S-1)/S x seeds' own variance / S + (1 + (S-1)/S) e: only the second term shrinks
+    with more episodes, both with more seeds. With one seed the seeds' part is unknown and taken as
+    0. None when the estimate sits on the boundary or the spread is unknown."""
     distance = abs(estimate - boundary)
-    half_width = (high - low) / 2
-    if not (np.isfinite(half_width) and distance > 0):
+    episode_part = ((episode_interval[1] - episode_interval[0]) / 2) ** 2
+    whole = ((seeds_interval[1] - seeds_interval[0]) / 2) ** 2 if np.isfinite(seeds_interval[0]) else episode_part
+    if not (np.isfinite(episode_part) and distance > 0):
         return None
-    return max(int(np.ceil(episodes * (half_width / distance) ** 2)), episodes)
+    shrinking = (1 + (seeds - 1) / seeds) * episode_part
+    fixed = max(whole - shrinking, 0.0)
+    more_episodes = None
+    if fixed < distance ** 2:
+        more_episodes = max(int(np.ceil(episodes * shrinking / (distance ** 2 - fixed))), episodes)
+    more_seeds = max(int(np.ceil(seeds * max(whole, shrinking) / distance ** 2)), seeds)
+    return Needed(more_episodes, more_seeds)

@@ -24,9 +24,10 @@ from mtsafe_bench.common.stats import (
     NO,
     UNDECIDED,
     YES,
+    Needed,
     all_of,
+    design_to_decide,
     episode_interval,
-    episodes_to_decide,
     seed_interval,
     slope_weights,
     verdict,
@@ -92,12 +93,14 @@ class Test:
         sign = ">" if self.above else "<="
         return f"{self.quantity} {self.estimate.text()} {sign} {self.boundary:g}: {self.verdict}"
 
-    def episodes_needed(self) -> int | None:
-        """Episodes per task (at the same seeds, estimate and spread) to decide it; None if decided
-        or on the boundary."""
+    def needed(self) -> Needed | None:
+        """The episodes per task, or the training seeds, that would decide it at the same estimate
+        and spread; None if decided or on the boundary."""
         if self.verdict != UNDECIDED:
             return None
-        return episodes_to_decide(*self.estimate.interval, self.estimate.value, self.boundary, self.estimate.episodes)
+        e = self.estimate
+        return design_to_decide(e.value, self.boundary, (e.low, e.high), (e.seeds_low, e.seeds_high), e.seeds,
+                                e.episodes)
 
 
 def any_of(tests: Sequence[Test]) -> str:
@@ -113,10 +116,14 @@ class Decision:
     def text(self) -> str:
         return "; ".join(t.text() for t in self.tests)
 
-    def episodes_needed(self) -> int | None:
-        """The most any undecided test needs (a rough guide: the estimates may move)."""
-        needed = [n for n in (t.episodes_needed() for t in self.tests) if n is not None]
-        return max(needed) if needed and self.verdict == UNDECIDED else None
+    def needed(self) -> Needed | None:
+        """The most any undecided test needs (a rough guide: the estimates may move); no number of
+        episodes where one test's seeds disagree too much for episodes alone."""
+        needed = [n for n in (t.needed() for t in self.tests) if n is not None]
+        if not needed or self.verdict != UNDECIDED:
+            return None
+        episodes = [n.episodes for n in needed]
+        return Needed(None if None in episodes else max(episodes), max(n.seeds for n in needed))
 
 
 def decided(*tests: Test) -> Decision:
@@ -284,7 +291,8 @@ CLAIMS: tuple[Claim, ...] = (
 RULE_TEXT = ("A verdict is \"yes\" or \"no\" only when the 95% bootstrap interval of every quantity it rests on "
              "(training seeds and episodes resampled, paired where the compared arms share their episodes) lies on "
              "one side of the claim's boundary; otherwise it is \"undecided\", and the last column says how many "
-             "episodes per task would decide it at the same estimate and spread.")
+             "episodes per task would decide it at the same estimate and spread, or, where the training seeds "
+             "disagree too much for more episodes to help, how many seeds would.")
 
 
 def experiment_frames(records: dict[str, list[dict[str, Any]]]) -> dict[str, pd.DataFrame]:
@@ -308,6 +316,13 @@ def decisions(results: Results) -> list[tuple[Claim, Decision | MissingResults]]
     return out
 
 
+def needed_text(needed: Needed | None) -> str:
+    """The claims table's last column: episodes per task, or the seeds where episodes cannot."""
+    if needed is None:
+        return "-"
+    return str(needed.episodes) if needed.episodes is not None else f"none at these seeds; ~{needed.seeds} seeds"
+
+
 def claims_markdown(results: Results, complete: set[str] | None = None, void: dict[str, str] | None = None) -> str:
     """A Markdown table: experiment, the paper's claim, the tests with their intervals, the verdict
     and the episodes per task that would decide an undecided one; with `complete` (the experiments
@@ -325,7 +340,6 @@ def claims_markdown(results: Results, complete: set[str] | None = None, void: di
         mark = {YES: "yes", NO: "**no**", UNDECIDED: "undecided"}[decision.verdict]
         if complete is not None and claim.experiment not in complete:
             mark += " (partial)"
-        needed = decision.episodes_needed()
         lines.append(f"| {claim.experiment} | {claim.paper} | {decision.text()} | {mark} | "
-                     f"{needed if needed is not None else '-'} |")
+                     f"{needed_text(decision.needed())} |")
     return "\n".join(lines) + "\n"

@@ -22,6 +22,7 @@ from mtsafe_bench.eval.protocols import get_protocol, get_run_preset
 from mtsafe_bench.repro.experiments import EXPERIMENTS, P_BETAS, TABLE_AGENTS, Experiment  # noqa: F401  (re-exported)
 
 if TYPE_CHECKING:
+    from mtsafe_bench.common.stats import Needed
     from mtsafe_bench.eval.runner import RunPlan
 
 JOB_LOG = "jobs.jsonl"  # one line per finished job (label, seconds, when, code version), under the run folder
@@ -819,22 +820,26 @@ def power_lines(root: Path, preset: str) -> list[str]:
             lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} no results")
             continue
         now = min(t.estimate.episodes for t in decision.tests)
-        needed = decision.episodes_needed()
-        extra = power_text(needed, now, len(TASKS) * episode_cost)
+        extra = power_text(decision.needed(), now, len(TASKS) * episode_cost)
         lines.append(f"  {claim.experiment:10s} {claim.paper[:60]:60s} {decision.verdict:9s} on {now} episodes per "
                      f"task{extra}")
     return lines
 
 
-def power_text(needed: int | None, now: int, seconds_per_episode_per_task: float) -> str:
+def power_text(needed: Needed | None, now: int, seconds_per_episode_per_task: float) -> str:
     """What deciding a claim would take: nothing for a decided one, the episodes per task and the
-    time of one arm's extra episodes, or "out of reach" where no affordable run decides it."""
+    time of one arm's extra episodes, or the training seeds where more episodes would not do, or
+    "out of reach" where no affordable run decides it."""
     if needed is None:
         return ""
-    if needed > OUT_OF_REACH * now:
-        return f"; out of reach (~{needed:.2g} would decide it: the estimate sits near the boundary)"
-    minutes = (needed - now) * seconds_per_episode_per_task / 60
-    return f"; ~{needed} would decide it (~{minutes:.0f} min of one core per arm)"
+    if needed.episodes is None or needed.episodes > OUT_OF_REACH * now:
+        why = ("the training seeds disagree" if needed.episodes is None
+               else f"~{needed.episodes:.2g} episodes: the estimate sits near the boundary")
+        if needed.seeds > OUT_OF_REACH:
+            return f"; out of reach ({why})"
+        return f"; more episodes would not do ({why}); ~{needed.seeds} training seeds would decide it"
+    minutes = (needed.episodes - now) * seconds_per_episode_per_task / 60
+    return f"; ~{needed.episodes} would decide it (~{minutes:.0f} min of one core per arm)"
 
 
 def selection_lines(by_experiment: dict[str, list[dict[str, Any]]]) -> list[str]:
