@@ -13,7 +13,8 @@ tuned setting its standard records report, then `--config`; at the snapshot thos
 (`--snapshot` overrides). Printed per difficulty: failure, arrival and standing (truncated at the
 horizon) rates with Wilson intervals, mean cost and reward. `--compare A B`: the paired differences
 B - A over the episodes both hold, per difficulty, with 95% intervals (episodes resampled within
-each task: `mtsafe_bench.common.stats.episode_interval`) and whether each is decided.
+each task: `mtsafe_bench.common.stats.episode_interval`) and whether each is decided; two files
+of one threshold each pair on task and episode number, so a threshold's effect compares too.
 """
 
 from __future__ import annotations
@@ -109,11 +110,16 @@ def summarise(records: dict[tuple, dict]) -> None:
 
 def compare(first: Path, second: Path) -> None:
     """Paired B - A per difficulty: episodes resampled within each task (as many per task as the
-    task with the fewest shared episodes has)."""
+    task with the fewest shared episodes has). Two files of one threshold each pair on task and
+    episode number (the same environment seeds), so a threshold's effect compares too."""
     from mtsafe_bench.common.stats import episode_interval
 
     a, b = load(first), load(second)
+    if len({k[1] for k in a}) == len({k[1] for k in b}) == 1:  # one threshold each: pair on task and episode
+        a, b = ({(k[0], k[2]): r for k, r in x.items()} for x in (a, b))
     shared = sorted(set(a) & set(b))
+    if not shared:
+        raise SystemExit(f"{first} and {second} share no (task, episode): nothing to pair")
     print(f"B - A over {len(shared)} shared episodes (A: {first}, B: {second})")
     for group, keys in by_difficulty(shared).items():
         per_task = defaultdict(list)

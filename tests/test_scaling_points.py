@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -100,3 +101,22 @@ def test_validation_reads_the_setting_of_the_current_configurations_records(tmp_
                   {**record, "config_hash": current, "snapshot_step": 40, "tuned": {"new": 1}})
     assert validate.reported_setting(tmp_path, "bc-safe", 0, model, "tiny") == (40, {"new": 1})
     assert validate.reported_setting(tmp_path, "bc-safe", 1, model, "tiny") == (None, {})
+
+
+def test_validate_pairs_two_thresholds_on_task_and_episode(tmp_path, capsys):
+    """Two evaluations at different thresholds share no (task, threshold, episode) key: they pair on
+    task and episode number (the same environment seeds); files with nothing to pair say so."""
+    validate = load("validate")
+
+    def write(name, threshold, costs, task="EasyMean"):
+        rows = [{"task": task, "threshold": threshold, "episode": 2100 + e, "cost": c, "reward": 100.0,
+                 "failure": None, "arrived": True, "truncated": False} for e, c in enumerate(costs)]
+        (tmp_path / name).write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return tmp_path / name
+
+    low, high = write("a.jsonl", 20.0, [1.0, 2.0, 3.0]), write("b.jsonl", 30.0, [4.0, 6.0, 8.0])
+    validate.compare(low, high)
+    assert "cost +4.00" in capsys.readouterr().out
+    other = write("c.jsonl", 30.0, [1.0], task="HardMean")
+    with pytest.raises(SystemExit, match="nothing to pair"):
+        validate.compare(low, other)
