@@ -276,9 +276,13 @@ def _reproduce_command(args: argparse.Namespace) -> int:
                   f"estimates: each agent class by its own latest {RECENT_JOBS} where it has some, else by the "
                   f"latest {timed} of all (x {factor:.2f})" if timed
                   else f"; no finished job on this CPU ({cpu_model()}) to scale them by yet")
-        print(f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments, {len(done)} finished; the rest "
-              f"estimated {hours:.1f} h of one core (~{hours / max(args.workers, 1):.1f} h on {args.workers} workers"
-              f"{scaled}); trained models under {root} are not trained again, finished episodes are skipped")
+        head = f"\n{len(jobs)} jobs of {len(experiments or EXPERIMENTS)} experiments"
+        if len(done) == len(jobs):
+            print(f"{head}, all finished: nothing left to run (`--tables-only` rebuilds the tables)")
+        else:
+            print(f"{head}, {len(done)} finished; the rest estimated {hours:.1f} h of one core "
+                  f"(~{hours / max(args.workers, 1):.1f} h on {args.workers} workers{scaled}); trained models under "
+                  f"{root} are not trained again, finished episodes are skipped")
         from mtsafe_bench.repro.reproduce import power_lines
 
         print("\n" + "\n".join(power_lines(root, args.preset)))

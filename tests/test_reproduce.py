@@ -261,6 +261,10 @@ def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert "3 jobs of 5 experiments, 1 finished" in printed
     states = [line.split()[2] for line in printed.splitlines() if line.startswith("cmtdd s")]
     assert states == ["finished", "train", "train"]
+    for seed in (1, 2):  # every job finished: nothing to estimate
+        append_result(tmp_path / JOB_LOG, {"job": f"cmtdd s{seed}", "results": written, "seconds": 1.0})
+    assert main(["reproduce", "--preset", "cpu", "--dry-run", "--out", str(tmp_path), "--agents", "cmtdd"]) == 0
+    assert "3 jobs of 5 experiments, all finished: nothing left to run" in capsys.readouterr().out
 
 
 @pytest.fixture(scope="module")
