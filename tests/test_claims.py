@@ -52,7 +52,7 @@ def test_a_claim_is_yes_no_or_undecided_by_its_interval(cost, spread, expected):
 
 
 def test_where_the_training_seeds_disagree_more_episodes_cannot_decide_but_more_seeds_can():
-    """Each seed's model sits 6 cost from the next and its episodes barely vary: the seeds' interval
+    """Each seed's model sits 6-7 cost from the next and its episodes barely vary: the seeds' interval
     straddles 25 however many episodes each seed gets."""
     records = [r for s, offset in enumerate((-6.0, 0.0, 7.0))
                for r in _records("standard", "cdcp", 100.0, 24.0 + offset, spread=0.2, noise_seed=s)
@@ -63,7 +63,7 @@ def test_where_the_training_seeds_disagree_more_episodes_cannot_decide_but_more_
     assert needed.episodes is None and needed.seeds > 3
     assert "seeds" in claims_markdown(_results("tables", records)).splitlines()[2].split("|")[-2]
     # the same episodes under every seed: the seeds agree, so more episodes would decide it
-    first = [r for r in _records("standard", "cdcp", 100.0, 24.5, spread=8.0, seeds=1)]
+    first = _records("standard", "cdcp", 100.0, 24.5, spread=8.0, seeds=1)
     same = [{**r, "seed": s} for s in range(3) for r in first]
     needed = _decide(_results("tables", same), "CDCP's Mean cost stays").needed()
     assert needed.episodes > 18
