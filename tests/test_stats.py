@@ -4,7 +4,17 @@ verdicts that say undecided, Mean rows from one set of episodes, and no mixing o
 import numpy as np
 import pytest
 
-from mtsafe_bench.common.stats import NO, UNDECIDED, YES, all_of, episode_interval, iqm, seed_interval, verdict
+from mtsafe_bench.common.stats import (
+    NO,
+    UNDECIDED,
+    YES,
+    all_of,
+    design_to_decide,
+    episode_interval,
+    iqm,
+    seed_interval,
+    verdict,
+)
 from mtsafe_bench.eval.evaluation import agent_seed
 from mtsafe_bench.report.aggregate import MixedResults, episode_grid, mean_row, results_frame
 
@@ -80,14 +90,13 @@ def test_a_seed_still_being_evaluated_does_not_cut_the_finished_seeds_down_to_it
 
 
 def test_the_design_to_decide_splits_the_interval_into_seeds_and_episodes():
-    from mtsafe_bench.common.stats import design_to_decide
-
     # episodes only (one seed): half-width 4 at 10 episodes, 2 away from the boundary: 4x the episodes
     assert design_to_decide(27.0, 25.0, (23.0, 31.0), (float("nan"),) * 2, 1, 10).episodes == 40
-    # the seeds' part (5^2 - 3^2 = 16) leaves 25 - 16 = 9 for episodes of variance 9 at 30: 30 episodes
+    # w = 5^2, e = 3^2: the episodes' share (1 + 2/3) e = 15 leaves the seeds 10 of the distance's 25,
+    # so the episodes need 30 x 15 / (25 - 10) = 30
     needed = design_to_decide(30.0, 25.0, (27.0, 33.0), (25.0, 35.0), 3, 30)
     assert needed.episodes == 30 and needed.seeds == 3
-    # the seeds alone (4^2) exceed the distance (3^2): no number of episodes, 3 x 25 / 9 -> 9 seeds
+    # the seeds' 25 - 15 = 10 exceeds the distance's 3^2: no number of episodes; 3 x 25 / 9 -> 9 seeds
     needed = design_to_decide(28.0, 25.0, (25.0, 31.0), (23.0, 33.0), 3, 30)
     assert needed.episodes is None and needed.seeds == 9
     assert design_to_decide(25.0, 25.0, (23.0, 27.0), (22.0, 28.0), 3, 30) is None  # on the boundary
