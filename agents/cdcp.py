@@ -3,8 +3,9 @@ method; equations and choices in docs/agents.md).
 
 - Generates x = (a_t ... a_{t+h-1}) conditioned on the state history O (l states), the task context
   M = [chi expert (s, a) pairs, frozen MiniLM text embedding] and the reward and cost conditions R, C.
-- Denoiser: a `transformers` GPT2Model over the tokens [k, R, C, text, prompt pairs, O, x_k], fed
-  through `inputs_embeds`, each token embedded by its own MLP (the paper's table).
+- Denoiser: a `transformers` GPT2Model over the tokens [R, C, text, prompt pairs, O, k, x_k], fed
+  through `inputs_embeds`, each token embedded by its own MLP (the paper's table); the tokens before
+  k are run once per plan (`agents/common/denoiser.py`).
 - Training: DDPM noise prediction (Eq. 16) with condition dropout; per-task losses combined with the
   gradient loss synchronization weights W (Eqs. 45, 07-11), or their plain mean (`gradsync: false`).
 - Acting: Eq. 03 guidance kappa (eps(R) + eps(C)) + (1 - 2 kappa) eps(none), DDPM with low-temperature
@@ -35,6 +36,9 @@ class CDCPConfig(PlannerConfig):
     gradsync_lambda: float = 0.5  # lambda_L of Eq. 09 (not given in the paper)
     gradsync_lr: float = 2e-4  # Adam step size for W
     state_in_actions: bool = False  # also add the current state's embedding to every action token
+    # k just before x_k: the conditions and context run once per plan (half a plan's time), and on validation
+    # episodes no worse than k first, where CMTDiff failed more (docs/agents.md, "The step token last")
+    step_token: str = "last"
     guidance_scale: float = 0.6  # kappa of Eq. 03 (not given in the paper)
 
 

@@ -1,6 +1,7 @@
 """CDCP and the shared diffusion core: closed forms, guidance, gradient sync, conditions, training."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from mtsafe_agents.cdcp import CDCPAgent, GradSync, TaskWeights
 from mtsafe_agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
 from mtsafe_agents.common.sequences import discounted_to_go, sample_windows, task_windows
 from mtsafe_bench.datasets import build
-from mtsafe_bench.eval.agent import TrainingData
+from mtsafe_bench.eval.agent import AgentError, TrainingData
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
 from mtsafe_bench.eval.runner import task_contexts
@@ -211,3 +212,69 @@ def test_sample_prediction_loss_targets_x0():
     loss = diffusion_loss(Echo(), schedule, x0, {}, torch.ones(1, 1, dtype=torch.bool), first_weight=3.0)
     # weights (3, 1) / mean 2 -> (1.5, 0.5): (1.5 * 1 + 0.5 * 4) / 2
     assert loss.item() == pytest.approx((1.5 * 1.0 + 0.5 * 4.0) / 2)
+
+
+def test_the_step_token_last_runs_the_context_once_per_plan_and_predicts_the_same(trained):
+    """`step_token: last` puts k just before x_k, so the conditions' and context's keys and values
+    are computed once per plan: each denoising step then predicts what the whole sequence predicts
+    (to float rounding), and the agent acts the same as recomputing everything every step."""
+    import mtsafe_agents.common.planner as planner
+    from mtsafe_agents.common.diffusion import sample
+
+    _, contexts, data = trained
+    agent = get_agent("cdcp").create(preset="tiny", config={"steps": 20, "step_token": "last"})
+    agent.fit(data)
+    denoiser = agent.acting_model()["denoiser"]
+    assert denoiser.step_last
+    rows = 4
+    batch = agent.prepare({"observations": data.datasets["EasySparse"]["observations"][:2 * rows].reshape(rows, 2, -1),
+                           "reward": np.full((rows, 1), 0.3, np.float32), "cost": np.full((rows, 1), 0.1, np.float32),
+                           **agent.context_features(contexts["EasySparse"], rows, np.random.default_rng(0))})
+    mask = torch.tensor([[True, False], [False, True], [False, False], [True, True]])
+    x, k = torch.randn(rows, agent.config["horizon"], 2), torch.tensor([0, 3, 9, 19])
+    with torch.no_grad():
+        encoded = denoiser.encode(batch)
+        whole = denoiser(x, k, batch, mask)
+        cached = denoiser(x, k, batch, mask, encoded, denoiser.prefix(encoded, mask))
+    assert torch.allclose(whole, cached, atol=1e-5) and not torch.equal(whole, denoiser(x, k + 1, batch, mask))
+
+    observations = data.datasets["EasySparse"]["observations"][:3]
+    slots = [contexts["EasySparse"].with_(seed=i, cost_threshold=t) for i, t in enumerate((0.0, 25.0, 30.0))]
+    actions = []
+    for reuse in (False, True):
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(planner, "sample", lambda *a, reuse=reuse, **kw: sample(*a, reuse_context=reuse, **kw))
+            agent.reset(slots)
+            actions.append(agent.act(observations))
+    assert np.allclose(actions[0], actions[1], atol=1e-4)
+    assert_dropping_slots_keeps_actions(agent, slots + slots, keep=(0, 4, 5))
+
+
+def test_a_model_saved_before_the_step_token_existed_keeps_k_first(trained, tmp_path):
+    """A config key added later (`Agent.ABSENT_KEYS`): a model file without it loads with the value
+    it was trained with, and a config at that value names the same model as before the key existed,
+    so the earlier models and their published results stay valid."""
+    from mtsafe_bench.eval import runner
+
+    _, contexts, data = trained
+    assert CDCPAgent.ABSENT_KEYS["step_token"] == "first" != get_agent("cdcp").create(preset="cpu").config["step_token"]
+    assert get_agent("cmtdiff").create(preset="cpu").config["step_token"] == "first"
+    agent = get_agent("cdcp").create(preset="tiny", config={"steps": 20, "step_token": "first"})
+    agent.fit(data)
+    agent.save(tmp_path / "cdcp")
+    payload = torch.load(tmp_path / "cdcp", weights_only=True)
+    del payload["config"]["step_token"]
+    torch.save(payload, tmp_path / "old")
+    loaded = CDCPAgent.load(tmp_path / "old")
+    assert loaded.config["step_token"] == "first" and not loaded.acting_model()["denoiser"].step_last
+    observations = data.datasets["EasySparse"]["observations"][:2]
+    for each in (agent, loaded):
+        each.reset([contexts["EasySparse"].with_(seed=3), contexts["EasyDense"].with_(seed=4)])
+    assert np.array_equal(agent.act(observations), loaded.act(observations))
+
+    first = runner.plan_run("cdcp", "standard", "tiny", config={"step_token": "first"})
+    last = runner.plan_run("cdcp", "standard", "tiny", config={"step_token": "last"})
+    without = {k: v for k, v in first.config.items() if k != "step_token"}
+    assert replace(first, config=without).model_hash == first.model_hash != last.model_hash
+    with pytest.raises(AgentError, match="step_token must be 'first' or 'last'"):
+        get_agent("cdcp").create(preset="tiny", config={"step_token": "middle", "steps": 1}).fit(data)

@@ -83,21 +83,31 @@ class Guidance:
         return cls((given, tuple(False for _ in given)), (w, 1.0 - w))
 
 
+def branch_mask(guidance: Guidance, rows: int, device: torch.device) -> torch.Tensor:
+    """The condition mask of every branch's rows, branch after branch: (branches x rows, conditions)."""
+    return torch.as_tensor(guidance.masks, device=device).repeat_interleave(rows, dim=0)
+
+
+def per_branch(values: dict[str, torch.Tensor], branches: int) -> dict[str, torch.Tensor]:
+    """Each per-row tensor repeated once per guidance branch, branch after branch."""
+    return {name: value.repeat(branches, *([1] * (value.dim() - 1))) for name, value in values.items()}
+
+
 def guided_eps(model: nn.Module, x: torch.Tensor, k: int, batch: dict[str, torch.Tensor],
-               guidance: Guidance, encoded: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+               guidance: Guidance, encoded: dict[str, torch.Tensor] | None = None,
+               prefix: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
     """The guided noise for every row of `x`, all branches of `guidance` in one forward pass;
-    `encoded`: `model.encode(batch)`, if already computed."""
+    `encoded`: `model.encode(batch)`, if already computed; `prefix`: the branches' `model.prefix`
+    (a denoiser with its step token last), if computed."""
     branches = len(guidance.masks)
     rows = x.shape[0]
-    mask = torch.as_tensor(guidance.masks, device=x.device).repeat_interleave(rows, dim=0)
-
-    def per_branch(values: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        return {name: value.repeat(branches, *([1] * (value.dim() - 1))) for name, value in values.items()}
-
     kk = torch.full((rows * branches,), k, device=x.device, dtype=torch.long)
-    inputs = [x.repeat(branches, *([1] * (x.dim() - 1))), kk, per_branch(batch), mask]
+    inputs = [x.repeat(branches, *([1] * (x.dim() - 1))), kk, per_branch(batch, branches),
+              branch_mask(guidance, rows, x.device)]
     if encoded is not None:
-        inputs.append(per_branch(encoded))
+        inputs.append(per_branch(encoded, branches))
+    if prefix is not None:
+        inputs.append(prefix)
     eps = rowwise(model, *inputs).reshape(branches, *x.shape)
     weights = torch.as_tensor(guidance.weights, device=x.device, dtype=x.dtype).reshape(-1, *([1] * x.dim()))
     return (weights * eps).sum(0)
@@ -126,14 +136,20 @@ def sample(
     `steps` evenly spaced ones, from x_K ~ N(0, initial_scale^2 I) (below 1: DDIM's counterpart of
     low-temperature sampling). `project` (CMTDD imposes the current state) runs after each step.
     `reuse_context`: embed the conditions and the context once for every step and branch (the same
-    bits as embedding them each time: tests/test_diffusion_agents.py; ~15% of a CPU act)."""
+    bits as embedding them each time: tests/test_diffusion_agents.py; ~15% of a CPU act), and, for a
+    denoiser whose step token comes last, run GPT-2 over them once per branch too (`prefix`; the
+    same prediction to float rounding, about half a plan's time)."""
     device = next(iter(batch.values())).device
     x = initial_scale * slot_noise(generators, shape, device)
     if project is not None:
         x = project(x)
     encoded = rowwise(model.encode, batch) if reuse_context else None
+    prefix = None
+    if reuse_context and getattr(model, "step_last", False):
+        branches, rows = len(guidance.masks), x.shape[0]
+        prefix = rowwise(model.prefix, per_branch(encoded, branches), branch_mask(guidance, rows, device))
     for k in schedule.timesteps(method, steps):
-        eps = guided_eps(model, x, k, batch, guidance, encoded)
+        eps = guided_eps(model, x, k, batch, guidance, encoded, prefix)
         noise = slot_noise(generators, shape, device) if method == "ddpm" else None
         x = schedule.step(eps, k, x, noise, temperature)
         if project is not None:

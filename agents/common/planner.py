@@ -66,6 +66,9 @@ class PlannerConfig:
     use_text: bool = True  # the task's frozen text embedding as a context token
     use_task_id: bool = False  # the one-hot task ID through an MLP as a context token
     history_tokens: bool = True  # the l last states as context tokens
+    # where the diffusion step k enters GPT-2: "first" (as MTDiff) or "last" (just before x_k, so that the
+    # conditions and context run once per plan, not once per denoising step: half a plan's time; CDCP's)
+    step_token: str = "first"
     guidance_scale: float = 1.2  # CFG's w (w eps(y) + (1 - w) eps(none)); CDCP: kappa of Eq. 03
     temperature: float = 0.5  # alpha of low-temperature DDPM sampling
     initial_scale: float = 1.0  # std of the initial noise x_K (below 1: low-temperature DDIM)
@@ -125,6 +128,7 @@ class DiffusionPlanner(TorchAgent):
     """Base agent of the diffusion planners; see the module docstring for the hooks."""
 
     target = "actions"
+    ABSENT_KEYS = {"step_token": "first"}  # the models saved before the setting existed
     SLOT_STATE = ("_contexts", "_generators", "_rngs", "_cost_scale", "_threshold", "_spent", "_history", "_plan")
 
     def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
@@ -175,8 +179,11 @@ class DiffusionPlanner(TorchAgent):
     def build(self, spec: dict[str, Any]) -> None:
         c = self.config
         x_dim = spec["act_dim"] if self.target == "actions" else spec["obs_dim"]
+        if c["step_token"] not in ("first", "last"):
+            raise AgentError(f"agent {self.name!r}: step_token must be 'first' or 'last', not {c['step_token']!r}")
         denoiser = SequenceDenoiser(x_dim, c["horizon"], self.conditions(), self.context_inputs(spec), c["width"],
-                                    c["layers"], c["heads"], c["inner"], c["dropout"], self.state_context())
+                                    c["layers"], c["heads"], c["inner"], c["dropout"], self.state_context(),
+                                    step_last=c["step_token"] == "last")
         model = nn.ModuleDict({"denoiser": denoiser, **self.extra_modules(spec)})
         parts = {"model": model, "obs_norm": Normalizer(spec["obs_dim"]), **self.side_modules(spec)}
         if self.target == "actions" and c["normalize_actions"]:

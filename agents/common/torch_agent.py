@@ -99,7 +99,8 @@ class TorchAgent(Agent):
             payload = torch.load(Path(path), map_location="cpu", weights_only=True)
         except Exception as error:
             raise AgentError(f"cannot load agent file {path}: {type(error).__name__}: {error}") from error
-        agent = cls(payload["config"], preset=payload["preset"], seed=payload["seed"])
+        config = {**{k: v for k, v in cls.ABSENT_KEYS.items() if k not in payload["config"]}, **payload["config"]}
+        agent = cls(config, preset=payload["preset"], seed=payload["seed"])
         agent.name = payload["agent"]
         agent.setup(payload["spec"])
         try:

@@ -82,6 +82,10 @@ class Agent(abc.ABC):
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": {}, "quick": {}, "cpu": {}, "paper": {}}
     privileged: ClassVar[bool] = False  # True: reads the simulator through `attach` (scripted drivers)
     EVAL_KEYS: ClassVar[frozenset[str]] = frozenset()  # config keys used only when acting (no retraining)
+    # Config keys added after models were trained without them -> the value that does what those models
+    # did: a model file without the key loads with it, and a config with the key at that value names the
+    # same model as before (results hashes leave it out), so earlier models and their results stay valid.
+    ABSENT_KEYS: ClassVar[dict[str, Any]] = {}
     # The attributes that hold one entry per slot (lists, arrays, tensors, dicts of them), set by
     # `reset`: naming them lets the evaluation drop a slot once its episode is over (`keep_slots`),
     # so that `act` is not paid for finished episodes. None: the agent always gets every slot.

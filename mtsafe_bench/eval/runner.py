@@ -91,7 +91,8 @@ class RunPlan:
         sampler) are left out, so changing them re-evaluates the same model without retraining. A new
         version of the data generator retrains it: the preset's name alone names other data then."""
         cls = self.entry.cls
-        training = {k: v for k, v in self.config.items() if k not in cls.EVAL_KEYS}
+        training = {k: v for k, v in self.config.items()
+                    if k not in cls.EVAL_KEYS and not (k in cls.ABSENT_KEYS and v == cls.ABSENT_KEYS[k])}
         return store.config_hash({"class": self.class_identity or agent_identity(cls), "config": training,
                                   "dataset": self.preset.dataset, "generator_version": self.generator_version,
                                   "train_threshold": self.protocol.train_threshold,

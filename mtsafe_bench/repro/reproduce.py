@@ -254,8 +254,9 @@ DEFAULT_STEP_SECONDS = 0.05
 # MTCOptiDICE 1.2 ms (an MLP: the environments' own cost). The planners now take 10 DDIM steps and
 # embed their context once per action: 2.0x the denoising, less 15% (docs/performance.md), ~11.5 ms; and
 # replan every second step (`replan_every` 2): half, ~5.8 ms. CMTDiff and CMTDD run CDCP's denoiser.
+# CDCP's step token comes last: its plans take about half the time (benchmarks/plan_speed.py), ~3.4 ms.
 EPISODE_STEPS = 400
-EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0058, "CMTDiffAgent": 0.0058, "CMTDDAgent": 0.0058,
+EVAL_STEP_SECONDS: dict[str, float] = {"CDCPAgent": 0.0034, "CMTDiffAgent": 0.0058, "CMTDDAgent": 0.0058,
                                        "MTCDTAgent": 0.0025}
 DEFAULT_EVAL_STEP_SECONDS = 0.0013
 # the power lines call a claim out of reach past this many times its episodes per task: the estimate
