@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 import torch
 
+import mtsafe_agents.common.planner as planner
 from conftest import OBS_SIZE, SMALL_TASKS, assert_dropping_slots_keeps_actions, fixed_batch_loss
 from mtsafe_agents.cdcp import CDCPAgent, GradSync, TaskWeights
-from mtsafe_agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps
+from mtsafe_agents.common.diffusion import Guidance, NoiseSchedule, condition_masks, guided_eps, sample
 from mtsafe_agents.common.sequences import discounted_to_go, sample_windows, task_windows
 from mtsafe_bench.datasets import build
+from mtsafe_bench.eval import runner
 from mtsafe_bench.eval.agent import AgentError, TrainingData
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.eval.registry import get_agent
@@ -218,9 +220,6 @@ def test_the_step_token_last_runs_the_context_once_per_plan_and_predicts_the_sam
     """`step_token: last` puts k just before x_k, so the conditions' and context's keys and values
     are computed once per plan: each denoising step then predicts what the whole sequence predicts
     (to float rounding), and the agent acts the same as recomputing everything every step."""
-    import mtsafe_agents.common.planner as planner
-    from mtsafe_agents.common.diffusion import sample
-
     _, contexts, data = trained
     agent = get_agent("cdcp").create(preset="tiny", config={"steps": 20, "step_token": "last"})
     agent.fit(data)
@@ -254,8 +253,6 @@ def test_a_model_saved_before_the_step_token_existed_keeps_k_first(trained, tmp_
     """A config key added later (`Agent.ABSENT_KEYS`): a model file without it loads with the value
     it was trained with, and a config at that value names the same model as before the key existed,
     so the earlier models and their published results stay valid."""
-    from mtsafe_bench.eval import runner
-
     _, contexts, data = trained
     assert CDCPAgent.ABSENT_KEYS["step_token"] == "first" != get_agent("cdcp").create(preset="cpu").config["step_token"]
     assert get_agent("cmtdiff").create(preset="cpu").config["step_token"] == "first"

@@ -111,10 +111,8 @@ class SequenceDenoiser(nn.Module):
             cache = DynamicCache([(prefix[f"keys:{i}"], prefix[f"values:{i}"]) for i in range(layers)])
             hidden = self.backbone(inputs_embeds=torch.cat([step, sequence], dim=1), cache=cache,
                                    use_cache=True).last_hidden_state
-        elif self.step_last:
-            tokens = self.context_tokens(encoded, mask) + [step, sequence]
-            hidden = self.backbone(inputs_embeds=torch.cat(tokens, dim=1)).last_hidden_state
         else:
-            tokens = [step] + self.context_tokens(encoded, mask) + [sequence]
+            context = self.context_tokens(encoded, mask)
+            tokens = context + [step, sequence] if self.step_last else [step] + context + [sequence]
             hidden = self.backbone(inputs_embeds=torch.cat(tokens, dim=1)).last_hidden_state
         return self.head(hidden[:, -self.horizon:])
