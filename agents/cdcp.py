@@ -44,6 +44,7 @@ class CDCPConfig(PlannerConfig):
 
 PAPER = CDCPConfig()
 _SYNC_LR = {"gradsync_lr": 5e-4}  # W's step size follows the model's learning rate at the smaller presets
+_LOW_BUDGET = {"reward_floor": 1 / 3, "budget_reference": 5.0}  # the reward condition below a budget of 5
 
 
 class TaskWeights(nn.Module):
@@ -99,9 +100,13 @@ class CDCPAgent(DiffusionPlanner):
     EVAL_KEYS = PLANNER_EVAL_KEYS
     # at the CPU presets the current state also enters every action token (docs/agents.md, "State in every
     # action token"), and Eq. 03's kappa is 1.5: the cost condition then holds the planner back ("Why eta_R ...")
-    PRESETS = planner_presets(PAPER, {"cpu": {**_SYNC_LR, "state_in_actions": True, "guidance_scale": 1.5},
-                                      "quick": {**_SYNC_LR, "state_in_actions": True, "guidance_scale": 1.5},
-                                      "tiny": {"gradsync_lr": 2e-3}})
+    # and R falls to a third of eta_R as the remaining budget falls from 5 to 0: a spent budget asks for the
+    # modest return of the data's cheap windows (threshold 0: cost 5.6 -> 1.1 on validation episodes, the
+    # thresholds from 20 up unchanged; docs/agents.md, "The reward condition"); evaluation-only
+    PRESETS = planner_presets(PAPER, {
+        "cpu": {**_SYNC_LR, **_LOW_BUDGET, "state_in_actions": True, "guidance_scale": 1.5},
+        "quick": {**_SYNC_LR, **_LOW_BUDGET, "state_in_actions": True, "guidance_scale": 1.5},
+        "tiny": {"gradsync_lr": 2e-3}})
 
     def state_context(self) -> str | None:
         return "observations" if self.config["state_in_actions"] else None

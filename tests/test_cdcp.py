@@ -152,6 +152,38 @@ def test_cost_condition_tracks_budget_and_save_load_gives_identical_actions(trai
     assert np.array_equal(agent.act(observations), loaded.act(observations))
 
 
+def test_the_reward_condition_falls_with_the_budget_when_asked_and_keeps_the_hashes_when_not(trained):
+    agent, contexts, _ = trained
+    batch = [contexts["EasySparse"].with_(seed=1, cost_threshold=30.0),
+             contexts["EasyDense"].with_(seed=2, cost_threshold=0.0),
+             contexts["EasySparse"].with_(seed=3, cost_threshold=12.5)]
+    eta = agent.config["eta_reward"]
+    saved = dict(agent.config)
+    try:
+        agent.config.update(reward_floor=1.0)
+        agent.reset(batch)
+        assert np.allclose(agent.reward_condition(), eta)  # the paper's R = eta_R, whatever the budget
+        agent.config.update(reward_floor=0.25, budget_reference=25.0)
+        agent.reset(batch)
+        assert np.allclose(agent.reward_condition(), eta * np.array([1.0, 0.25, 0.25 + 0.75 * 0.5]))
+        agent.observe(np.zeros(3), np.array([10.0, 0.0, 12.5]))
+        assert np.allclose(agent.reward_condition(), eta * np.array([0.25 + 0.75 * 0.8, 0.25, 0.25]))
+        agent.config.update(use_cost=False)  # the ablation without the cost condition sees no budget
+        assert np.allclose(agent.reward_condition(), eta)
+    finally:
+        agent.config.clear()
+        agent.config.update(saved)
+    assert get_agent("cdcp").create(preset="cpu").config["reward_floor"] < 1.0
+    assert get_agent("cmtdiff").create(preset="cpu").config["reward_floor"] == 1.0
+    # an evaluation-only setting: the same model, other results; at its former value, the hashes of before
+    plain = runner.plan_run("cmtdiff", "standard", "tiny", config={"reward_floor": 1.0, "budget_reference": 25.0})
+    before = {k: v for k, v in plain.config.items() if k not in ("reward_floor", "budget_reference")}
+    assert replace(plain, config=before).config_hash == plain.config_hash
+    lowered = runner.plan_run("cdcp", "standard", "tiny", config={"reward_floor": 0.5})
+    constant = runner.plan_run("cdcp", "standard", "tiny", config={"reward_floor": 1.0})
+    assert lowered.model_hash == constant.model_hash and lowered.config_hash != constant.config_hash
+
+
 def test_dropping_finished_slots_keeps_the_other_slots_actions(trained):
     agent, contexts, _ = trained
     slots = [contexts[task].with_(seed=seed, cost_threshold=threshold) for seed, (task, threshold)

@@ -74,6 +74,10 @@ class PlannerConfig:
     initial_scale: float = 1.0  # std of the initial noise x_K (below 1: low-temperature DDIM)
     eta_reward: float = 0.9  # test-time R
     eta_cost: float = 0.9  # test-time C = eta_C x remaining budget / C_max
+    # test-time R follows the budget: eta_R x (f + (1 - f) min(1, remaining budget / budget_reference)),
+    # f = reward_floor; 1 keeps R = eta_R whatever the budget (the paper's Eq. 20)
+    reward_floor: float = 1.0
+    budget_reference: float = 25.0
     sampler: str = "ddpm"  # ddpm (all K steps) or ddim
     sampling_steps: int = 200  # DDIM steps (ignored by ddpm)
     replan_every: int = 1  # action chunking: execute this many actions of each plan
@@ -120,7 +124,8 @@ def planner_presets(paper: PlannerConfig, extra: dict[str, dict[str, Any]] | Non
     return presets
 
 
-PLANNER_EVAL_KEYS = frozenset({"guidance_scale", "temperature", "initial_scale", "eta_reward", "eta_cost", "sampler",
+PLANNER_EVAL_KEYS = frozenset({"guidance_scale", "temperature", "initial_scale", "eta_reward", "eta_cost",
+                               "reward_floor", "budget_reference", "sampler",
                                "sampling_steps", "replan_every", "device"})
 
 
@@ -128,7 +133,9 @@ class DiffusionPlanner(TorchAgent):
     """Base agent of the diffusion planners; see the module docstring for the hooks."""
 
     target = "actions"
-    ABSENT_KEYS = {"step_token": "first"}  # the models saved before the setting existed
+    # the settings' values before they existed: older models load with them, and a config that holds
+    # them keeps its hashes (the published results of the planners that do not use the settings)
+    ABSENT_KEYS = {"step_token": "first", "reward_floor": 1.0, "budget_reference": 25.0}
     SLOT_STATE = ("_contexts", "_generators", "_rngs", "_cost_scale", "_threshold", "_spent", "_history", "_plan")
 
     def __init__(self, config: dict[str, Any] | None = None, preset: str = "quick", seed: int = 0) -> None:
@@ -363,11 +370,24 @@ class DiffusionPlanner(TorchAgent):
     def observe(self, rewards: np.ndarray, costs: np.ndarray) -> None:
         self._spent += np.asarray(costs, dtype=np.float64)
 
+    def budget(self) -> np.ndarray:
+        """Each slot's threshold minus the cost spent so far, at least 0."""
+        return np.maximum(self._threshold - self._spent, 0.0)
+
     def cost_condition(self) -> np.ndarray:
         """eta_C x the remaining budget over the task's maximum cost, clipped to [0, 1] (CDCP's Eq. 20
         as intended)."""
-        budget = np.maximum(self._threshold - self._spent, 0.0)
-        return np.clip(self.config["eta_cost"] * budget / self._cost_scale, 0.0, 1.0)
+        return np.clip(self.config["eta_cost"] * self.budget() / self._cost_scale, 0.0, 1.0)
+
+    def reward_condition(self) -> np.ndarray:
+        """eta_R, lowered towards eta_R x `reward_floor` as the budget falls below `budget_reference`:
+        a small budget asks for the modest return that the data's cheap windows show, not for a
+        return that only costly driving reached (docs/agents.md, "The reward condition"). Without the
+        cost condition (`use_cost: false`, CDCP's ablation) no budget reaches the model: R = eta_R."""
+        c = self.config
+        floor = float(c["reward_floor"]) if c["use_cost"] else 1.0
+        share = np.minimum(1.0, self.budget() / float(c["budget_reference"])) if floor < 1.0 else 1.0
+        return c["eta_reward"] * (floor + (1.0 - floor) * share) * np.ones(len(self._threshold))
 
     @torch.inference_mode()
     def act(self, observations: np.ndarray) -> np.ndarray:
@@ -377,13 +397,12 @@ class DiffusionPlanner(TorchAgent):
             self._history = np.repeat(obs[:, None], c["history"], axis=1)
         else:
             self._history = np.concatenate([self._history[:, 1:], obs[:, None]], axis=1)
-        rows = len(obs)
         offset = self._steps % max(1, int(c["replan_every"]))
         self._steps += 1
         if offset and self._plan is not None and offset < self._plan.shape[1]:  # action chunking
             return self._plan[:, offset]
         self._steps = 1
-        arrays = {"observations": self._history, "reward": np.full((rows, 1), c["eta_reward"], np.float32),
+        arrays = {"observations": self._history, "reward": self.reward_condition().astype(np.float32)[:, None],
                   "cost": self.cost_condition().astype(np.float32)[:, None]}
         per_slot = [self.context_features(ctx, 1, rng) for ctx, rng in zip(self._contexts, self._rngs, strict=True)]
         for key in per_slot[0] if per_slot else ():

@@ -91,17 +91,23 @@ class RunPlan:
         sampler) are left out, so changing them re-evaluates the same model without retraining. A new
         version of the data generator retrains it: the preset's name alone names other data then."""
         cls = self.entry.cls
-        training = {k: v for k, v in self.config.items()
-                    if k not in cls.EVAL_KEYS and not (k in cls.ABSENT_KEYS and v == cls.ABSENT_KEYS[k])}
+        training = {k: v for k, v in self.keyed_config.items() if k not in cls.EVAL_KEYS}
         return store.config_hash({"class": self.class_identity or agent_identity(cls), "config": training,
                                   "dataset": self.preset.dataset, "generator_version": self.generator_version,
                                   "train_threshold": self.protocol.train_threshold,
                                   "train_tasks": self.protocol.train_tasks})
 
     @property
+    def keyed_config(self) -> dict[str, Any]:
+        """The config less the settings at their value from before they existed (`Agent.ABSENT_KEYS`):
+        adding a setting changes no hash of the models and results that do not use it."""
+        absent = self.entry.cls.ABSENT_KEYS
+        return {k: v for k, v in self.config.items() if not (k in absent and v == absent[k])}
+
+    @property
     def evaluation_config(self) -> dict[str, Any]:
-        """The evaluation-only settings (`Agent.EVAL_KEYS`) of the config."""
-        return {k: v for k, v in self.config.items() if k in self.entry.cls.EVAL_KEYS}
+        """The evaluation-only settings (`Agent.EVAL_KEYS`) of the config, as keyed."""
+        return {k: v for k, v in self.keyed_config.items() if k in self.entry.cls.EVAL_KEYS}
 
     @property
     def name(self) -> str:
