@@ -101,8 +101,8 @@ class CDCPAgent(DiffusionPlanner):
     # at the CPU presets the current state also enters every action token (docs/agents.md, "State in every
     # action token"), and Eq. 03's kappa is 1.5: the cost condition then holds the planner back ("Why eta_R ...")
     # and R falls to a third of eta_R as the remaining budget falls from 5 to 0: a spent budget asks for the
-    # modest return of the data's cheap windows (threshold 0: cost 5.6 -> 1.1 on validation episodes, the
-    # thresholds from 20 up unchanged; docs/agents.md, "The reward condition"); evaluation-only
+    # modest return of the data's cheap windows (threshold 0: cost 5.6 -> 1.1 and 3.9 -> 3.0 on two seeds'
+    # validation episodes, the thresholds from 20 up unchanged; docs/agents.md, "The reward condition")
     PRESETS = planner_presets(PAPER, {
         "cpu": {**_SYNC_LR, **_LOW_BUDGET, "state_in_actions": True, "guidance_scale": 1.5},
         "quick": {**_SYNC_LR, **_LOW_BUDGET, "state_in_actions": True, "guidance_scale": 1.5},
