@@ -170,6 +170,10 @@ def test_the_reward_condition_falls_with_the_budget_when_asked_and_keeps_the_has
         assert np.allclose(agent.reward_condition(), eta * np.array([0.25 + 0.75 * 0.8, 0.25, 0.25]))
         agent.config.update(use_cost=False)  # the ablation without the cost condition sees no budget
         assert np.allclose(agent.reward_condition(), eta)
+        for bad in ({"reward_floor": 1.5}, {"reward_floor": float("nan")}, {"budget_reference": 0.0}):
+            agent.config.update({"reward_floor": 0.25, "budget_reference": 25.0, **bad})
+            with pytest.raises(AgentError, match="reward_floor must be in"):
+                agent.reset(batch)
     finally:
         agent.config.clear()
         agent.config.update(saved)

@@ -356,6 +356,9 @@ class DiffusionPlanner(TorchAgent):
     def reset(self, contexts: Sequence[TaskContext]) -> None:
         if self.spec is None:
             raise AgentError(f"agent {self.name!r} must be fitted or loaded before it acts")
+        if not 0.0 <= self.config["reward_floor"] <= 1.0 or not self.config["budget_reference"] > 0.0:
+            raise AgentError(f"agent {self.name!r}: reward_floor must be in [0, 1] and budget_reference above 0, "
+                             f"not {self.config['reward_floor']!r} and {self.config['budget_reference']!r}")
         self.check_prompts(contexts)
         self._contexts = list(contexts)
         self._generators = [torch.Generator().manual_seed(int(ctx.seed)) for ctx in contexts]
