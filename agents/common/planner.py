@@ -389,8 +389,8 @@ class DiffusionPlanner(TorchAgent):
         cost condition (`use_cost: false`, CDCP's ablation) no budget reaches the model: R = eta_R."""
         c = self.config
         floor = float(c["reward_floor"]) if c["use_cost"] else 1.0
-        share = np.minimum(1.0, self.budget() / float(c["budget_reference"])) if floor < 1.0 else 1.0
-        return c["eta_reward"] * (floor + (1.0 - floor) * share) * np.ones(len(self._threshold))
+        share = np.minimum(1.0, self.budget() / float(c["budget_reference"]))
+        return c["eta_reward"] * (floor + (1.0 - floor) * share)
 
     @torch.inference_mode()
     def act(self, observations: np.ndarray) -> np.ndarray:
