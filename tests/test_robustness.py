@@ -18,6 +18,7 @@ from mtsafe_bench.cli import main
 from mtsafe_bench.datasets import Preset, build
 from mtsafe_bench.eval import registry
 from mtsafe_bench.eval.results import EPISODE_KEY, append_result, model_id, read_results, record_key, set_aside
+from mtsafe_bench.sim.core.kernel_cache import STAMP, drop_stale_kernels
 
 SMALL = Preset(episodes=5, expert_episodes=2, max_steps=25)
 
@@ -187,6 +188,24 @@ def test_a_rebuilt_cache_file_is_named_with_its_reason(tmp_path, monkeypatch, ca
     build(["EasyMean"], SMALL, workers=1)
     out = capsys.readouterr().err
     assert "EasyMean-e5x2m25-s0.npz: rebuilding (" in out and "-experts" not in out
+
+
+def test_the_kernels_cache_is_emptied_when_any_kernel_source_changes(tmp_path):
+    """numba checks a cached kernel against its own file only; the stamp covers every file."""
+    (tmp_path / "lanes.py").write_text("A = 1\n")
+    (tmp_path / "search.py").write_text("B = 2\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    (cache / "search.neighbours-10.py311.nbi").write_bytes(b"index")
+    assert drop_stale_kernels(tmp_path)  # no stamp yet
+    assert not any(cache.glob("*.nbi"))
+    (cache / "search.neighbours-10.py311.nbi").write_bytes(b"index")
+    (cache / "search.neighbours-10.py311.1.nbc").write_bytes(b"code")
+    assert not drop_stale_kernels(tmp_path)  # the sources as stamped: the cache stays
+    assert len(list(cache.iterdir())) == 3
+    (tmp_path / "lanes.py").write_text("A = 3\n")  # another file than the cached kernel's
+    assert drop_stale_kernels(tmp_path)
+    assert [p.name for p in cache.iterdir()] == [STAMP]
 
 
 @pytest.mark.parametrize("argv, expected", [

@@ -45,7 +45,7 @@ def step_reward(progress_delta: float, route_length: float, speed: float, speed_
     counts as a fraction of the route, so an episode's reward does not grow with the length of the
     route that its seed drew: it measures how far and how fast the ego drove.
     """
-    ratio = float(np.clip(speed / max(speed_limit, 1e-6), 0.0, cfg.speed_bonus_cap))
+    ratio = min(max(float(speed) / max(speed_limit, 1e-6), 0.0), cfg.speed_bonus_cap)
     reward = cfg.route_reward * progress_delta / max(route_length, 1e-6) * (1.0 + cfg.speed_bonus * ratio)
     return float(reward + (cfg.arrival_bonus if arrived else 0.0))
 
@@ -65,7 +65,7 @@ def step_costs(
 ) -> dict[str, float]:
     """The cost components of one step; their sum is the step's cost."""
     excess = max(0.0, speed - speed_limit) / max(speed_limit, 1e-6)
-    closeness = float(np.clip((cfg.safe_headway - headway) / cfg.safe_headway, 0.0, 1.0))
+    closeness = min(max((cfg.safe_headway - headway) / cfg.safe_headway, 0.0), 1.0)
     return {
         "collision": cfg.collision * float(crashed),
         "off_road": cfg.off_road * float(off_road),

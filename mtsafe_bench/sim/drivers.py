@@ -85,8 +85,9 @@ class Obstacles:
         entities = [v for v in env.road.vehicles if v is not ego] + env.road.objects
         yielding = np.array([getattr(e, "is_yielding", False) and e.speed < 1.0 for e in entities], dtype=bool)
         table = np.column_stack([others.positions, others.headings, others.lengths, others.widths, others.speeds])
-        ghosts = np.array([(g.position[0], g.position[1], g.heading, g.LENGTH, g.WIDTH, g.speed)
-                           for g in scene.lanes.ghosts], dtype=np.float64).reshape(-1, 6)
+        rows = scene.lanes.ghost_rows
+        ghosts = np.zeros((len(rows), 6))  # the ghosts stand: speed 0
+        ghosts[:, :5] = rows
         count, *arrays = kernel.obstacles(table, yielding, ghosts, ego.position[0], ego.position[1], LOOK_RANGE,
                                           tracker.sample_points, tracker.sample_normals, tracker.sample_progress,
                                           tracker.sample_headings, path_margin, min(YIELDING_MARGIN, path_margin))

@@ -12,7 +12,7 @@ proximity cost is computed from (`headway_gap`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -49,7 +49,13 @@ class LaneTraffic:
     crossing_gap: float  # [m] to the nearest crossing car's footprint in the path within 1 s
     crossing_clearance: float  # [m] lateral room to that footprint
     conflict_time: float  # [s] until a predicted conflict past the next give-way line (`conflict_time`)
-    ghosts: tuple = ()  # `crossing_ghosts`: where the crossing cars will be, for the drivers' leader search
+    # `crossing_ghosts`, where the crossing cars will be (for the drivers' leader search), one row each:
+    # x, y, heading, length, width (the drivers read the rows; `ghosts` makes the objects when asked)
+    ghost_rows: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+
+    @property
+    def ghosts(self) -> tuple[Ghost, ...]:
+        return tuple(Ghost(row[:2].copy(), float(row[2]), float(row[3]), float(row[4])) for row in self.ghost_rows)
 
 
 def footprints(tracker: RouteTracker, positions: np.ndarray, headings: np.ndarray, lengths: np.ndarray,
@@ -90,7 +96,8 @@ def lane_traffic(state: RouteState, tracker: RouteTracker, ego, vehicles: list, 
     crossing, crossing_room = crossing_gap(state, tracker, ego, ghosts)
     return LaneTraffic(exists, leader_gap, leader_closing, follower_gap, follower_closing, path_clearance,
                        headway_gap, crossing, crossing_room, conflict_time(state, tracker, ego, vehicles),
-                       tuple(ghosts))
+                       np.array([(g.position[0], g.position[1], g.heading, g.LENGTH, g.WIDTH) for g in ghosts],
+                                dtype=np.float64).reshape(-1, 5))
 
 
 @dataclass(frozen=True)

@@ -88,13 +88,6 @@ class PortableCircularLane(CircularLane):
         return self.direction * (phi - self.start_phase) * self.radius, self.direction * (self.radius - r)
 
 
-def arctan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Elementwise atan2 from libm, for the few dozen angles a step needs."""
-    y, x = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(x, dtype=np.float64))
-    return np.array([math.atan2(a, b) for a, b in zip(y.ravel().tolist(), x.ravel().tolist(), strict=True)],
-                    dtype=np.float64).reshape(y.shape)
-
-
 def sin_cos(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Elementwise sine and cosine from libm."""
     values = np.asarray(angles, dtype=np.float64).ravel().tolist()

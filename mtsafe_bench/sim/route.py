@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 from highway_env.road.road import RoadNetwork
 
-from mtsafe_bench.sim.core.lanes import X0, Y0
 from mtsafe_bench.sim.core.road import RoadArrays
 from mtsafe_bench.sim.core.route import project as project_onto_samples
 from mtsafe_bench.sim.core.route import sample_route
@@ -113,18 +112,6 @@ class RouteTracker:
                 for i in range(len(self.network.graph[a][b])):
                     rows[k, i] = table.index[(a, b, i)]
             cached = self._lane_rows = (table, rows)
-        return cached[1]
-
-    def lane_centres(self, table) -> np.ndarray:
-        """Per road index k, the centres (X0, Y0 of the lane table; a straight lane's start) of the
-        lanes of roads k to k + 2 as `lane_rows` orders them, (roads, 3, most lanes, 2): what the
-        compiled `locate` from road k needs numpy's `arctan2` of."""
-        cached = self.__dict__.get("_lane_centres")
-        if cached is None or cached[0] is not table:
-            rows = self.lane_rows(table)
-            padded = np.concatenate([rows, np.zeros((2, rows.shape[1]), dtype=np.int64)])
-            centres = table.rows[np.maximum(padded, 0)][..., [X0, Y0]]
-            cached = self._lane_centres = (table, np.stack([centres[k:k + 3] for k in range(len(rows))]))
         return cached[1]
 
     def heading_ahead(self, progress: float, distances: np.ndarray) -> np.ndarray:

@@ -17,9 +17,8 @@ from mtsafe_bench.sim import costs, lanes, observation, route
 from mtsafe_bench.sim.core import scene as kernel
 from mtsafe_bench.sim.costs import time_headway
 from mtsafe_bench.sim.geometry import LANE_WIDTH
-from mtsafe_bench.sim.lanes import Ghost, LaneTraffic, lane_traffic
+from mtsafe_bench.sim.lanes import LaneTraffic, lane_traffic
 from mtsafe_bench.sim.observation import LOOKAHEAD, Others, build_observation
-from mtsafe_bench.sim.portable import arctan2
 from mtsafe_bench.sim.route import RouteState
 from mtsafe_bench.sim.traffic import route_table
 
@@ -81,14 +80,16 @@ def reference_observation(env, scene: Scene) -> np.ndarray:
 def compiled_scene(env, arrays) -> Scene:
     """The scene and its observation in one kernel call (`arrays`: the road's `RoadArrays`)."""
     ego, tracker = env.vehicle, env.tracker
-    vehicles = [v for v in env.road.vehicles if v is not ego]
     held = env.road.current_arrays()  # the held arrays, where they still equal the objects
     if held is not None:
         own = env.road.vehicles.index(ego)
-        entities = np.delete(held.body, own, axis=0)
+        traffic_count = len(held.vehicles) - 1
+        entities = np.concatenate((held.body[:own], held.body[own + 1:]))
         start, rows = held.route_table(arrays)
-        start = np.delete(start, own)  # the ego's route is empty: its start is the next vehicle's
+        start = np.concatenate((start[:own], start[own + 1:]))  # the ego's route is empty: its start is the next's
     else:
+        vehicles = [v for v in env.road.vehicles if v is not ego]
+        traffic_count = len(vehicles)
         entities = np.array([(e.position[0], e.position[1], e.heading, e.speed, e.LENGTH, e.WIDTH)
                              for e in vehicles + env.road.objects], dtype=np.float64).reshape(-1, 6)
         start, rows = route_table(arrays, vehicles)  # all traffic cars: `compiled_vehicles` checked their classes
@@ -96,14 +97,12 @@ def compiled_scene(env, arrays) -> Scene:
     lengths, widths = entities[:, 4].copy(), entities[:, 5].copy()
     ego_state = np.array([ego.position[0], ego.position[1], ego.heading, ego.speed, ego.LENGTH, ego.WIDTH])
     lane_rows = tracker.lane_rows(arrays.table)
-    centres = tracker.lane_centres(arrays.table)[tracker.road_index]
-    phases = arctan2(ego_state[1] - centres[..., 1], ego_state[0] - centres[..., 0])
     numbers, exists, leader_gap, leader_closing, follower_gap, follower_closing, ghosts, velocities, obs = kernel.scene(
         arrays.table.rows, lane_rows, tracker.offsets, tracker.nominal, tracker.road_index,
         tracker.sample_progress, tracker.sample_points, tracker.sample_normals, tracker.sample_headings,
         tracker.sample_limits, tracker.give_way_starts, tracker.give_way_ends, tracker.length, ego_state, positions,
-        headings, lengths, widths, speeds, len(vehicles), start, rows, lanes.CROSSING_TIMES, CONFLICT_TIMES, LOOKAHEAD,
-        int(env.config["observed_vehicles"]), PARAMS, phases)
+        headings, lengths, widths, speeds, traffic_count, start, rows, lanes.CROSSING_TIMES, CONFLICT_TIMES, LOOKAHEAD,
+        int(env.config["observed_vehicles"]), PARAMS)
     n = numbers.tolist()
     tracker.road_index = int(n[kernel.ROAD_INDEX])
     state = RouteState(
@@ -114,7 +113,7 @@ def compiled_scene(env, arrays) -> Scene:
     traffic = LaneTraffic(
         exists, leader_gap, leader_closing, follower_gap, follower_closing, n[kernel.PATH_CLEARANCE],
         n[kernel.HEADWAY_GAP], n[kernel.CROSSING_GAP], n[kernel.CROSSING_CLEARANCE], n[kernel.CONFLICT_TIME],
-        tuple(Ghost(row[:2].copy(), float(row[2]), float(row[3]), float(row[4])) for row in ghosts),
+        ghosts,
     )
     others = Others(positions, velocities, headings, lengths, widths, speeds)
     return Scene(state, others, traffic, n[kernel.HEADWAY], obs)

@@ -9,3 +9,9 @@ network), `scene` (the ego's scene and observation), `driver` (the scripted driv
 each kernel is checked against highway-env's own function or the numpy reference (tests/test_core.py,
 tests/test_scene.py).
 """
+
+from pathlib import Path
+
+from mtsafe_bench.sim.core.kernel_cache import drop_stale_kernels
+
+drop_stale_kernels(Path(__file__).parent)  # before any kernel loads from numba's cache

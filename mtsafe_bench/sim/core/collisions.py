@@ -137,8 +137,8 @@ def collide(state: np.ndarray, vehicles: int, dt: float) -> tuple[np.ndarray, np
         reach[i] = math.sqrt(state[i, 4] ** 2 + state[i, 5] ** 2) / 2 + abs(state[i, 3]) * dt
     for i in range(vehicles):
         for j in range(i + 1, vehicles):
-            a, b = state[i], state[j]
-            if math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) < reach[i] + reach[j]:
+            # indexed, not row views: a view counts a reference, which costs more than this test
+            if math.sqrt((state[i, 0] - state[j, 0]) ** 2 + (state[i, 1] - state[j, 1]) ** 2) < reach[i] + reach[j]:
                 _handle(state, i, j, False, dt, crashed, impact, has_impact)
     for i in range(vehicles):
         for j in range(vehicles, m):

@@ -113,9 +113,11 @@ def at_lane_end(rows: np.ndarray, targets: np.ndarray, points: np.ndarray, state
                 traffic: np.ndarray) -> np.ndarray:
     """The traffic vehicles (positions n in `traffic`) that act (not wrecked) and are at their
     target lane's end (`sim.core.substep.after_end`): those whose road following picks a next lane."""
-    out = []
+    out = np.empty(traffic.shape[0], dtype=np.int64)
+    count = 0
     for n in range(traffic.shape[0]):
         i = traffic[n]
-        if state[i, STATE_CRASHED] == 0.0 and after_end(rows, targets[i:i + 1], points, traffic[n:n + 1])[0]:
-            out.append(n)
-    return np.array(out, dtype=np.int64)
+        if state[i, STATE_CRASHED] == 0.0 and after_end(rows, targets[i], points[i, 0], points[i, 1]):
+            out[count] = n
+            count += 1
+    return out[:count]

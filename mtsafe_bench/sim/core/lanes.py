@@ -89,33 +89,34 @@ def wrap_to_pi(x: float) -> float:
 @njit(cache=True)
 def local_coordinates(rows: np.ndarray, lane: int, x: float, y: float) -> tuple[float, float]:
     """(longitudinal, lateral) of a point in a lane's frame."""
-    r = rows[lane]
-    dx, dy = x - r[X0], y - r[Y0]
-    if r[KIND] == STRAIGHT:
-        return dx * r[A] + dy * r[B], dx * -r[B] + dy * r[A]
+    dx, dy = x - rows[lane, X0], y - rows[lane, Y0]
+    a, b = rows[lane, A], rows[lane, B]
+    if rows[lane, KIND] == STRAIGHT:
+        return dx * a + dy * b, dx * -b + dy * a
     phi = math.atan2(dy, dx)
-    phi = r[B] + wrap_to_pi(phi - r[B])
+    phi = b + wrap_to_pi(phi - b)
     radius = math.sqrt(dx * dx + dy * dy)
-    return r[SIGN] * (phi - r[B]) * r[A], r[SIGN] * (r[A] - radius)
+    return rows[lane, SIGN] * (phi - b) * a, rows[lane, SIGN] * (a - radius)
 
 
 @njit(cache=True)
 def position(rows: np.ndarray, lane: int, s: float, d: float) -> tuple[float, float]:
     """World position of (longitudinal, lateral) on a lane."""
-    r = rows[lane]
-    if r[KIND] == STRAIGHT:
-        return r[X0] + s * r[A] + d * -r[B], r[Y0] + s * r[B] + d * r[A]
-    phi = r[SIGN] * s / r[A] + r[B]
-    scale = r[A] - d * r[SIGN]
-    return r[X0] + scale * math.cos(phi), r[Y0] + scale * math.sin(phi)
+    x0, y0, a, b = rows[lane, X0], rows[lane, Y0], rows[lane, A], rows[lane, B]
+    if rows[lane, KIND] == STRAIGHT:
+        return x0 + s * a + d * -b, y0 + s * b + d * a
+    sign = rows[lane, SIGN]
+    phi = sign * s / a + b
+    scale = a - d * sign
+    return x0 + scale * math.cos(phi), y0 + scale * math.sin(phi)
 
 
 @njit(cache=True)
 def heading_at(rows: np.ndarray, lane: int, s: float) -> float:
-    r = rows[lane]
-    if r[KIND] == STRAIGHT:
-        return r[HEADING]
-    return r[SIGN] * s / r[A] + r[B] + math.pi / 2 * r[SIGN]
+    if rows[lane, KIND] == STRAIGHT:
+        return rows[lane, HEADING]
+    sign = rows[lane, SIGN]
+    return sign * s / rows[lane, A] + rows[lane, B] + math.pi / 2 * sign
 
 
 @njit(cache=True)
@@ -129,14 +130,15 @@ def distance_with_heading(rows: np.ndarray, lane: int, x: float, y: float, headi
 @njit(cache=True)
 def near_lane(rows: np.ndarray, lane: int, x: float, y: float) -> bool:
     """Whether (x, y) lies in the lane's box: `on_lane` with a margin up to BOX_REACH - 1 m accepts
-    no point outside it, so a search may skip the projection of those (the same result, cheaper)."""
-    r = rows[lane]
-    return r[X_MIN] <= x <= r[X_MAX] and r[Y_MIN] <= y <= r[Y_MAX]
+    no point outside it, so a search may skip the projection of those (the same result, cheaper).
+    Bitwise `&`, not `and`: the chained branches kept numba's callers from inlining it (4x slower)."""
+    return (rows[lane, X_MIN] <= x) & (x <= rows[lane, X_MAX]) & (rows[lane, Y_MIN] <= y) & (y <= rows[lane, Y_MAX])
 
 
 @njit(cache=True)
 def on_lane(rows: np.ndarray, lane: int, s: float, d: float, margin: float) -> bool:
-    return abs(d) <= rows[lane, WIDTH] / 2 + margin and -VEHICLE_LENGTH <= s < rows[lane, LENGTH] + VEHICLE_LENGTH
+    return ((abs(d) <= rows[lane, WIDTH] / 2 + margin) & (s >= -VEHICLE_LENGTH)
+            & (s < rows[lane, LENGTH] + VEHICLE_LENGTH))  # `&`: as `near_lane`
 
 
 @njit(cache=True)

@@ -62,22 +62,21 @@ def dot2_single(a0, a1, b0, b1):
 
 
 @njit(cache=True)
-def lane_coordinates(rows, lane, x, y, phase):
-    """highway-env's `local_coordinates` with numpy's rounding: `np.dot` of a straight lane (an fma),
-    and of a circular one the `phase` numpy's `arctan2` gave (libm's `atan2` rounds otherwise in ~7% of
-    cases; `sim.scene.compiled_scene` computes it) and `np.linalg.norm`."""
-    r = rows[lane]
-    dx, dy = x - r[table.X0], y - r[table.Y0]
-    a, b = r[table.A], r[table.B]
-    if r[table.KIND] == table.STRAIGHT:  # (a, b): the direction
+def lane_coordinates(rows, lane, x, y):
+    """highway-env's `local_coordinates` with `sim.portable`'s rounding: `np.dot` of a straight lane
+    as an fma chain, and of a circular one libm's `atan2` and `np.linalg.norm`."""
+    dx, dy = x - rows[lane, table.X0], y - rows[lane, table.Y0]
+    a, b = rows[lane, table.A], rows[lane, table.B]
+    if rows[lane, table.KIND] == table.STRAIGHT:  # (a, b): the direction
         return dot2(dx, dy, a, b), dot2(dx, dy, -b, a)
-    phi = b + wrap_to_pi(phase - b)  # a: the radius, b: the start phase
+    phi = b + wrap_to_pi(math.atan2(dy, dx) - b)  # a: the radius, b: the start phase
     radius = math.sqrt(dot2(dx, dy, dx, dy))
-    return r[table.SIGN] * (phi - b) * a, r[table.SIGN] * (a - radius)
+    sign = rows[lane, table.SIGN]
+    return sign * (phi - b) * a, sign * (a - radius)
 
 
 @njit(cache=True)
-def locate(rows, route_rows, offsets, nominal, road_index, x, y, heading, off_road_margin, phases):
+def locate(rows, route_rows, offsets, nominal, road_index, x, y, heading, off_road_margin):
     """`RouteTracker.locate`: the lowest-scoring lane of the current and next two roads (the first of
     equals); (road, lane id, lanes, s, r, heading error, progress, on road, speed limit)."""
     best, bk, bl, bs, br = np.inf, -1, -1, 0.0, 0.0
@@ -86,7 +85,7 @@ def locate(rows, route_rows, offsets, nominal, road_index, x, y, heading, off_ro
             row = route_rows[k, lane_id]
             if row < 0:
                 break
-            s, r = lane_coordinates(rows, row, x, y, phases[k - road_index, lane_id])
+            s, r = lane_coordinates(rows, row, x, y)
             beyond = max(s - rows[row, LENGTH], 0.0) + max(-s, 0.0)
             score = abs(r) + beyond + 0.5 * abs(wrap_to_pi(heading - heading_at(rows, row, s)))
             if bk < 0 or score < best:
@@ -162,13 +161,13 @@ def _clip_unit(x):
 def scene(rows, route_rows, offsets, nominal, road_index, sample_progress, sample_points, sample_normals,
           sample_headings, sample_limits, give_way_starts, give_way_ends, route_length, ego, positions, headings,
           lengths, widths, speeds, vehicles, route_start, route_lanes, crossing_times, conflict_times,
-          lookahead, observed, params, phases):
+          lookahead, observed, params):
     """The scene of `sim.scene.compiled_scene`. `ego`: x, y, heading, speed, length, width; the
     others' arrays hold the road's other vehicles first (`vehicles` of them, with their routes as
-    `route_start`/`route_lanes` rows for the predictions), then the obstacles; `phases`: numpy's
-    `arctan2` for the lanes `locate` looks at. Returns the numbers (layout above), `exists` and the
-    four per-side arrays, the crossing ghosts (x, y, heading, length, width; one row per vehicle
-    and crossing time), the others' velocities and the observation (float32)."""
+    `route_start`/`route_lanes` rows for the predictions), then the obstacles. Returns the numbers
+    (layout above), `exists` and the four per-side arrays, the crossing ghosts (x, y, heading,
+    length, width; one row per vehicle and crossing time), the others' velocities and the
+    observation (float32)."""
     p = params
     ex, ey, eh, ev, elen, ewid = ego[0], ego[1], ego[2], ego[3], ego[4], ego[5]
     # highway-env's `velocity`: the speed times (cos, sin) of the heading
@@ -176,7 +175,7 @@ def scene(rows, route_rows, offsets, nominal, road_index, sample_progress, sampl
     for j in range(speeds.shape[0]):
         velocities[j, 0], velocities[j, 1] = speeds[j] * math.cos(headings[j]), speeds[j] * math.sin(headings[j])
     k, lane_id, lanes, s, r, heading_error, progress, on_road, speed_limit = locate(
-        rows, route_rows, offsets, nominal, road_index, ex, ey, eh, p[OFF_ROAD_MARGIN], phases)
+        rows, route_rows, offsets, nominal, road_index, ex, ey, eh, p[OFF_ROAD_MARGIN])
     numbers = np.empty(NUMBERS)
     numbers[ROAD_INDEX], numbers[LANE_ID], numbers[LANES] = k, lane_id, lanes
     numbers[LONGITUDINAL], numbers[LATERAL], numbers[HEADING_ERROR] = s, r, heading_error

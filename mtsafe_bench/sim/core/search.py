@@ -65,10 +65,11 @@ def neighbours_of(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray, offset
     for j in range(points.shape[0]):
         if j == own or not searchable[j]:
             continue
+        px, py = points[j, 0], points[j, 1]
         for k in range(start[lane], start[lane + 1]):
-            if not near_lane(rows, lanes[k], points[j, 0], points[j, 1]):  # cannot be on it: skip its projection
+            if not near_lane(rows, lanes[k], px, py):  # cannot be on it: skip its projection
                 continue
-            s, d = local_coordinates(rows, lanes[k], points[j, 0], points[j, 1])
+            s, d = local_coordinates(rows, lanes[k], px, py)
             if on_lane(rows, lanes[k], s, d, ON_LANE_MARGIN):
                 s += offsets[k]
                 if s >= s_ego:
@@ -90,10 +91,11 @@ def searched_coordinates(rows: np.ndarray, start: np.ndarray, lanes: np.ndarray,
         out[j] = np.nan
         if not searchable[j]:
             continue
+        px, py = points[j, 0], points[j, 1]
         for k in range(start[lane], start[lane + 1]):
-            if not near_lane(rows, lanes[k], points[j, 0], points[j, 1]):
+            if not near_lane(rows, lanes[k], px, py):
                 continue
-            s, d = local_coordinates(rows, lanes[k], points[j, 0], points[j, 1])
+            s, d = local_coordinates(rows, lanes[k], px, py)
             if on_lane(rows, lanes[k], s, d, ON_LANE_MARGIN):
                 out[j] = s + offsets[k]
                 break

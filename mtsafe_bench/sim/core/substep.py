@@ -89,14 +89,10 @@ def idm_behind(rows: np.ndarray, lane: int, i: int, front: int, points: np.ndarr
 
 
 @njit(cache=True)
-def after_end(rows: np.ndarray, lanes: np.ndarray, points: np.ndarray, vehicles: np.ndarray) -> np.ndarray:
-    """`AbstractLane.after_end` of each vehicle (a row of points) on its lane row: within half a car
-    of the lane's end or past it, where highway-env's `follow_road` picks the next lane."""
-    out = np.zeros(vehicles.shape[0], dtype=np.bool_)
-    for n in range(vehicles.shape[0]):
-        s = local_coordinates(rows, lanes[n], points[vehicles[n], 0], points[vehicles[n], 1])[0]
-        out[n] = s > rows[lanes[n], LENGTH] - VEHICLE_LENGTH / 2
-    return out
+def after_end(rows: np.ndarray, lane: int, x: float, y: float) -> bool:
+    """`AbstractLane.after_end` of a vehicle at (x, y) on lane row `lane`: within half a car of the
+    lane's end or past it, where highway-env's `follow_road` picks the next lane."""
+    return local_coordinates(rows, lane, x, y)[0] > rows[lane, LENGTH] - VEHICLE_LENGTH / 2
 
 
 # columns of `traffic_actions`' parameters, one row per vehicle
