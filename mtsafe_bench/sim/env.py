@@ -79,6 +79,7 @@ class SafeDrivingEnv(AbstractEnv):
             acceleration_range=self.config["acceleration_range"],
             steering_range=self.config["steering_range"],
             speed_range=(0.0, self.config["max_speed"]),
+            clip=False,  # `step` has clipped it (`check_action`)
         )
         self.observation_space = self.observation_type.space()
         self.action_space = self.action_type.space()
@@ -201,7 +202,7 @@ class SafeDrivingEnv(AbstractEnv):
             state = held.state
             watch = (state[:, STATE_CRASHED] != 0.0) | (state[:, STATE_SPEED] < 0.1)
             watch |= road.terminal_rows(RoadArrays.of(road.network))[held.lanes]
-            positions = state[:, [STATE_X, STATE_Y]]
+            positions = state[:, STATE_X:STATE_Y + 1].copy()  # x, y: adjacent columns
             watched = [vehicles[i] for i in np.flatnonzero(watch).tolist()] + self._clocked
         else:
             watched = vehicles
