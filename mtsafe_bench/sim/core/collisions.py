@@ -137,7 +137,7 @@ def collide(state: np.ndarray, vehicles: int, dt: float) -> tuple[np.ndarray, np
         reach[i] = math.sqrt(state[i, 4] ** 2 + state[i, 5] ** 2) / 2 + abs(state[i, 3]) * dt
     for i in range(vehicles):
         for j in range(i + 1, vehicles):
-            # indexed, not row views: a view counts a reference, which costs more than this test
+            # indexed, as the lane helpers index their table (no row views in the pairs loop)
             if math.sqrt((state[i, 0] - state[j, 0]) ** 2 + (state[i, 1] - state[j, 1]) ** 2) < reach[i] + reach[j]:
                 _handle(state, i, j, False, dt, crashed, impact, has_impact)
     for i in range(vehicles):
