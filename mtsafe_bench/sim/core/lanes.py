@@ -131,7 +131,7 @@ def distance_with_heading(rows: np.ndarray, lane: int, x: float, y: float, headi
 def near_lane(rows: np.ndarray, lane: int, x: float, y: float) -> bool:
     """Whether (x, y) lies in the lane's box: `on_lane` with a margin up to BOX_REACH - 1 m accepts
     no point outside it, so a search may skip the projection of those (the same result, cheaper).
-    Bitwise `&`, not `and`: the chained branches kept numba's callers from inlining it (4x slower)."""
+    Bitwise `&`, not `and`: the chained branches kept numba's callers from inlining it (about 3x slower)."""
     return (rows[lane, X_MIN] <= x) & (x <= rows[lane, X_MAX]) & (rows[lane, Y_MIN] <= y) & (y <= rows[lane, Y_MAX])
 
 
