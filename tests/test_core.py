@@ -2,6 +2,8 @@
 lane projections of every lane of every layout, IDM, the neighbour search, the bicycle step and
 the collision test agree to rounding."""
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -423,6 +425,55 @@ def test_arrays_kept_between_steps_are_gathered_again_after_an_object_is_written
     car.speed, before = 0.0, len(gathered)
     env.step(driver.act(env))
     assert len(gathered) == before + 1 and car.speed < 1.0
+
+
+
+def test_vehicle_objects_are_views_of_the_arrays_written_when_first_read(monkeypatch):
+    """After a step the road writes no object (`SpatialRoad.release`): a car's state reaches its
+    object when it is read or written (`traffic.ArrayView`), with the arrays' values; episodes in
+    which nobody reads the traffic give the bits of writing every object back after each step."""
+    from mtsafe_bench.sim.drivers import AGGRESSIVE, CAUTIOUS
+    from mtsafe_bench.sim.traffic import SpatialRoad
+
+    def episodes(check):
+        out = []
+        for seed, style in ((0, CAUTIOUS), (1, AGGRESSIVE)):
+            env = gym.make("mtsafe_bench/MediumDense-v0").unwrapped
+            obs, _ = env.reset(seed=seed)
+            driver = RuleBasedDriver(style)
+            for _ in range(80):
+                obs, reward, terminated, truncated, info = env.step(driver.act(env))
+                out.append((obs.tobytes(), reward, info["cost"]))
+                check(env.road)
+                if terminated or truncated:
+                    break
+            out.append(np.array([[*v.position, v.heading, v.speed, v.crashed, *v.action.values()]
+                                 for v in env.road.vehicles]).tobytes())
+        return out
+
+    behind = []
+    lazy = episodes(lambda road: behind.append(len(road._behind)))
+    assert max(behind) >= 10  # most cars were never read between two steps
+    with monkeypatch.context() as patch:
+        release = SpatialRoad.release
+        patch.setattr(SpatialRoad, "release", lambda self: release(self) or self.write_back())
+        assert episodes(lambda road: None) == lazy
+
+    env = gym.make("mtsafe_bench/MediumDense-v0").unwrapped
+    env.reset(seed=0)
+    driver = RuleBasedDriver()
+    for _ in range(20):
+        env.step(driver.act(env))
+    road, held = env.road, env.road._held
+    i = next(i for i in road._behind.values() if held.state[i, 3] > 1.0)  # a car that moved
+    car = held.vehicles[i]
+    assert car.__dict__["position"][0] != held.state[i, 0]  # the object is behind
+    speed = held.state[i, 3]
+    car.heading = 0.5  # a write brings the object up to date first
+    assert id(car) not in road._behind
+    assert car.position.tolist() == held.state[i, :2].tolist() and car.speed == speed and car.heading == 0.5
+    j = next(j for j in road._behind.values() if held.state[j, 3] > 1.0)
+    assert copy.deepcopy(held.vehicles[j]).position.tolist() == held.state[j, :2].tolist()  # copies see the arrays
 
 
 def test_the_drivers_searches_are_the_numpy_formulas_bit_for_bit():

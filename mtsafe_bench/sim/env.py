@@ -192,26 +192,33 @@ class SafeDrivingEnv(AbstractEnv):
         """Tow away arrived and wrecked vehicles, then feed a new one in at a random source.
 
         Only the cars that may go are looked at: where the road's arrays equal the objects, those
-        crashed, slow, on a road that leads nowhere or with a towing clock running (`_clocked`);
-        the others' clocks stay at zero, as `count_idle` would leave them."""
+        crashed, slow, on a road that leads nowhere or with a towing clock running (`_clocked`),
+        read from the arrays (their objects stay unwritten: `traffic.ArrayView`); the others' clocks
+        stay at zero, as `count_idle` would leave them."""
         dt = 1.0 / self.config["policy_frequency"]
         road, vehicles = self.road, self.road.vehicles
         held = road.current_arrays()
         positions = None
         if held is not None:
-            state = held.state
+            arrays, state = RoadArrays.of(road.network), held.state
             watch = (state[:, STATE_CRASHED] != 0.0) | (state[:, STATE_SPEED] < 0.1)
-            watch |= road.terminal_rows(RoadArrays.of(road.network))[held.lanes]
+            watch |= road.terminal_rows(arrays)[held.lanes]
+            if self._clocked:
+                clocked_ids = {id(v) for v in self._clocked}
+                watch |= np.fromiter((id(v) in clocked_ids for v in vehicles), dtype=bool, count=len(vehicles))
             positions = state[:, STATE_X:STATE_Y + 1].copy()  # x, y: adjacent columns
-            watched = [vehicles[i] for i in np.flatnonzero(watch).tolist()] + self._clocked
+            watched = [(vehicles[i], state[i, STATE_CRASHED] != 0.0, state[i, STATE_SPEED],
+                        arrays.table.keys[lane], arrays.lanes[lane], positions[i])
+                       for i, lane in zip(np.flatnonzero(watch).tolist(), held.lanes[watch].tolist(), strict=True)]
         else:
-            watched = vehicles
+            watched = [(v, v.crashed, v.speed, v.lane_index, v.lane, v.position) for v in vehicles]
         graph, towed, clocked = road.network.graph, set(), []
-        for v in {id(v): v for v in watched if v is not self.vehicle}.values():
-            v.count_idle(dt)
-            lane = v.lane
-            at_end = not graph.get(v.lane_index[1]) and (
-                lane.local_coordinates(v.position)[0] > lane.length - 2 * v.LENGTH)
+        for v, crashed, speed, lane_index, lane, position in watched:
+            if v is self.vehicle:
+                continue
+            v.count_idle(dt, crashed, speed)
+            at_end = not graph.get(lane_index[1]) and (
+                lane.local_coordinates(position)[0] > lane.length - 2 * v.LENGTH)
             if v.crash_time > CRASHED_NPC_LIFETIME or v.stopped_time > STUCK_NPC_LIFETIME or at_end:
                 towed.add(id(v))
             elif v.crash_time or v.stopped_time:
@@ -243,7 +250,8 @@ class SafeDrivingEnv(AbstractEnv):
 
     def _simulate(self, action=None) -> None:
         """highway-env's substeps, the road holding its vehicles in arrays until the last one is done
-        (`SpatialRoad.hold`): the objects are written once per step, not once per substep."""
+        (`SpatialRoad.hold`); after it each object is written when it is first read
+        (`traffic.ArrayView`), not at every substep or step."""
         self.road.hold()
         try:
             super()._simulate(action)
@@ -254,6 +262,7 @@ class SafeDrivingEnv(AbstractEnv):
         """Between substeps (human rendering, video recording): draw the vehicles where they are."""
         if self.viewer is not None and self.enable_auto_render:
             self.road.release()
+            self.road.write_back()  # inside the step the objects are not synced when read
             self.road.hold()
         super()._automatic_rendering()
 

@@ -9,10 +9,10 @@ What changes against stock highway-env, and why:
 - `SpatialRoad` (and `FastRoad` on it) runs each substep's steering, IDM (with its neighbour
   search), motion, lane lookup, the right of way and collisions in the compiled kernels of
   `sim.core`, over arrays gathered from the vehicle objects and kept from step to step
-  (`sim.traffic_arrays`): the same simulator to rounding (tests/test_core.py, docs/performance.md);
-  MOBIL's lane changes too (`sim.core.mobil`). Route following (`follow_road`, rare: at a lane's
-  end) stays highway-env's. The collision and right-of-way checks look only at the pairs close
-  enough to matter.
+  (`sim.traffic_arrays`; the objects are views of them, written when read: `ArrayView`): the
+  same simulator to rounding (tests/test_core.py, docs/performance.md); MOBIL's lane changes too
+  (`sim.core.mobil`). Route following (`follow_road`, rare: at a lane's end) stays highway-env's.
+  The collision and right-of-way checks look only at the pairs close enough to matter.
 - The right of way's front distances and `blocks` use libm and plain products (`sim.portable`),
   so they round alike on every CPU.
 - Route prediction never indexes a lane the next road does not have (highway-env's
@@ -112,6 +112,52 @@ class TrackedWrites:
                 road._stale = True
 
 
+# the attributes of a vehicle that `TrafficArrays.write_state` writes from the arrays
+ARRAY_VIEWED = ("position", "heading", "speed", "action", "crashed", "impact", "lane_index", "lane",
+                "target_lane_index", "timer")
+
+
+def _array_viewed(name: str) -> property:
+    """An attribute whose value is the road's arrays' once they have moved on: the first read (or
+    write) after an environment step writes the vehicle's row into the object (`SpatialRoad.sync`).
+    Inside a step (the road holding its arrays) the object keeps what it had, as it always did."""
+
+    def get(vehicle):
+        attributes = vehicle.__dict__
+        behind = getattr(attributes.get("road"), "_behind", None)
+        if behind and id(vehicle) in behind:
+            attributes["road"].sync(vehicle)
+        try:
+            return attributes[name]
+        except KeyError:
+            raise AttributeError(f"{type(vehicle).__name__!r} object has no attribute {name!r}") from None
+
+    def put(vehicle, value) -> None:
+        attributes = vehicle.__dict__
+        behind = getattr(attributes.get("road"), "_behind", None)
+        if behind and id(vehicle) in behind:
+            attributes["road"].sync(vehicle)
+        attributes[name] = value
+
+    return property(get, put, doc=f"`{name}`, read from the road's arrays after a step (`ArrayView`)")
+
+
+class ArrayView:
+    """Mixin: the object is a view of its road's arrays. At the end of an environment step the road
+    writes no object (`SpatialRoad.release`); a vehicle's state reaches its object when something
+    reads or writes it (`ARRAY_VIEWED`), so a step pays only for the vehicles anybody looks at
+    (the ego, the cars the traffic management watches, the renderer's)."""
+
+    def __getstate__(self) -> dict:
+        """What copies and pickles take: the state the arrays hold."""
+        self.position  # noqa: B018 - read for its sync
+        return self.__dict__
+
+
+for _name in ARRAY_VIEWED:
+    setattr(ArrayView, _name, _array_viewed(_name))
+
+
 class ForwardOnly:
     """Mixin: brake at most to a standstill. highway-env lets IDM cars reverse in jams (their
     MIN_SPEED is -40 m/s) and lets the continuous-action ego reverse; reversing cars drift across
@@ -125,7 +171,7 @@ class ForwardOnly:
         super().step(dt)
 
 
-class TrafficVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, IDMVehicle):
+class TrafficVehicle(ArrayView, TrackedWrites, ForwardOnly, LocalLaneLookup, IDMVehicle):
     """An IDM/MOBIL vehicle whose behaviour parameters belong to the instance."""
 
     def __init__(self, *args, params: TrafficParams | None = None, **kwargs) -> None:
@@ -134,13 +180,14 @@ class TrafficVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, IDMVehicle):
         self.crash_time = 0.0
         self.stopped_time = 0.0
 
-    def count_idle(self, dt: float) -> None:
-        """Advance the towing clocks (seconds crashed, seconds stopped) by one action's `dt`: the
-        env's bookkeeping, which the arrays never read, so written past `TrackedWrites`' Python call."""
+    def count_idle(self, dt: float, crashed: bool, speed: float) -> None:
+        """Advance the towing clocks (seconds crashed, seconds stopped) by one action's `dt`, given the
+        vehicle's state (its object's or its arrays' row): the env's bookkeeping, which the arrays
+        never read, so written past `TrackedWrites`' Python call."""
         attributes = self.__dict__
-        if self.crashed:
+        if crashed:
             attributes["crash_time"] = self.crash_time + dt
-        attributes["stopped_time"] = self.stopped_time + dt if self.speed < 0.1 else 0.0
+        attributes["stopped_time"] = self.stopped_time + dt if speed < 0.1 else 0.0
 
     def apply_params(self, p: TrafficParams) -> None:
         self.COMFORT_ACC_MAX = p.comfort_acc_max
@@ -237,7 +284,7 @@ def route_predictions(arrays: RoadArrays, vehicles: list, times: np.ndarray) -> 
     return predict(arrays.table.rows, start, rows, state.reshape(-1, 4), np.asarray(times, dtype=np.float64))
 
 
-class EgoVehicle(TrackedWrites, ForwardOnly, LocalLaneLookup, Vehicle):
+class EgoVehicle(ArrayView, TrackedWrites, ForwardOnly, LocalLaneLookup, Vehicle):
     """The controlled car: highway-env's kinematic bicycle, with a cheap straight-line prediction.
     Its action and speed range, which highway-env's action type sets at every step, are read anew
     by arrays in use (`TrafficArrays.read_step_inputs`) instead of marking them stale.
@@ -266,6 +313,9 @@ class SpatialRoad(Road):
     _held: TrafficArrays | None = None
     _ahead: bool = False  # the held arrays are newer than the objects (a kernel ran since the last write-back)
     _stale: bool = False  # an object was written since the held arrays were (`TrackedWrites`)
+    # id -> row in `_held` of the vehicles whose objects the arrays are ahead of (`ArrayView`); each road
+    # sets its own in `release` (this empty default is only ever read)
+    _behind: dict = {}
 
     def _entities(self) -> list:
         return self.vehicles + self.objects
@@ -348,10 +398,16 @@ class SpatialRoad(Road):
         """Keep only the vehicles marked `kept` (the others towed away); current arrays drop the
         others' rows (`TrafficArrays.without`) instead of being gathered again."""
         current = self.current_arrays()
+        for vehicle, keep in zip(self.vehicles, kept, strict=True):
+            if not keep and id(vehicle) in self._behind:
+                self.sync(vehicle)  # a towed car leaves the road as the arrays had it
         self.vehicles = [v for v, keep in zip(self.vehicles, kept, strict=True) if keep]
         if current is not None:
             self._refresh_members()
             self._held = current.without(np.array(kept, dtype=bool), self._searchable)
+            if self._behind:  # the rows were renumbered
+                behind = self._behind
+                self._behind = {id(v): i for i, v in enumerate(self._held.vehicles) if id(v) in behind}
 
     def terminal_rows(self, arrays: RoadArrays) -> np.ndarray:
         """Per lane row of `arrays`, whether its road leads nowhere (traffic leaves the map there)."""
@@ -369,10 +425,41 @@ class SpatialRoad(Road):
         self._holding = True
 
     def release(self) -> None:
-        """Write the held arrays back into the vehicle objects and stop holding. The arrays are kept:
-        the next step starts from them unless an object was written in between (`_traffic_arrays`)."""
+        """Stop holding: the objects become views of the arrays (`ArrayView`), each written when it
+        is first read, and the road treats them as written back. The arrays are kept: the next step
+        starts from them unless an object was written in between (`_traffic_arrays`)."""
         self._holding = False
+        held = self._held
+        if held is not None and self._ahead:
+            self._behind = {id(v): i for i, v in enumerate(held.vehicles)}
+            self._cache_key, self._ahead = None, False
+
+    def sync(self, vehicle) -> None:
+        """Write one vehicle's row of the held arrays into its object (`ArrayView`); not while the
+        road holds its arrays inside a step, where objects keep what they had."""
+        if self._holding:
+            return
+        row = self._behind.pop(id(vehicle), None)
+        if row is not None:
+            self._held.scatter_row(row, RoadArrays.of(self.network), TrafficVehicle)
+
+    def __getstate__(self) -> dict:
+        """What copies and pickles take: every vehicle's object written first (`ArrayView`)."""
+        self._sync_all()
+        return self.__dict__
+
+    def write_back(self) -> None:
+        """Write every vehicle the arrays are ahead of (for a renderer drawing between substeps)."""
         self._write_back()
+
+    def _sync_all(self) -> None:
+        """Write every object still behind the held arrays (before the arrays are dropped)."""
+        behind = self._behind
+        if behind:
+            self._behind = {}
+            arrays = RoadArrays.of(self.network)
+            for row in behind.values():
+                self._held.scatter_row(row, arrays, TrafficVehicle)
 
     def _scatter(self) -> None:
         """Write the held arrays back into the objects and drop them (the next substep gathers)."""
@@ -384,8 +471,11 @@ class SpatialRoad(Road):
         then stale). The road's own writes leave `_stale` as they found it."""
         if self._held is not None and self._ahead:
             stale = self._stale
+            self._behind = {}
             self._held.scatter(RoadArrays.of(self.network), TrafficVehicle)
             self._cache_key, self._ahead, self._stale = None, False, stale
+        else:
+            self._sync_all()
 
     def _traffic_arrays(self, arrays: RoadArrays) -> TrafficArrays:
         """The held arrays, about to be changed by a kernel. Arrays that were written back are used
@@ -396,6 +486,7 @@ class SpatialRoad(Road):
         held = self._held
         if held is not None and not self._ahead:
             if self._stale or not held.holds(self.vehicles, self.objects):
+                self._sync_all()
                 held = self._held = None
             else:
                 held.read_step_inputs()

@@ -1,12 +1,13 @@
 """A road's vehicles as the arrays the compiled substep reads and writes, kept from step to step.
 
 `sim.traffic.SpatialRoad` gathers its vehicles into a `TrafficArrays`, runs the kernels of every
-substep on it, the right of way included, and writes it back into highway-env's objects
-(`scatter`) at the end of an environment step (`SafeDrivingEnv._simulate`), or at once where nobody
-asked the road to hold it. The next step starts from the same arrays unless an object was written
-in between (`traffic.TrackedWrites`); then they are gathered again. A car fed in or towed away
-adds or drops its rows (`with_vehicle`, `without`). A
-vehicle's road following at a lane's end reads and writes that one vehicle (`follow_road`).
+substep on it, the right of way included. After an environment step (`SafeDrivingEnv._simulate`)
+each object is written from its row when it is first read (`scatter_row`, `traffic.ArrayView`);
+where nobody asked the road to hold the arrays, all are written at once (`scatter`). The next step
+starts from the same arrays unless an object was written in between (`traffic.TrackedWrites`);
+then they are gathered again. A car fed in or towed away adds or drops its rows (`with_vehicle`,
+`without`). A vehicle's road following at a lane's end reads and writes that one vehicle
+(`follow_road`).
 """
 
 from __future__ import annotations
@@ -248,19 +249,32 @@ class TrafficArrays:
         keys, lanes = arrays.table.keys, arrays.lanes
         for vehicle, row, lane, target, timer in zip(self.vehicles, self.state.tolist(), self.lanes.tolist(),
                                                      self.targets.tolist(), self.timers.tolist(), strict=True):
-            # into the instance dictionary: these writes make the objects equal to the arrays, which
-            # `traffic.TrackedWrites` would take for a change (and it costs a Python call each)
-            attributes = vehicle.__dict__
-            vehicle.position[0], vehicle.position[1] = row[STATE_X], row[STATE_Y]
-            attributes["heading"], attributes["speed"] = row[STATE_HEADING], row[STATE_SPEED]
-            vehicle.action["acceleration"], vehicle.action["steering"] = row[STATE_ACCELERATION], row[STATE_STEERING]
-            attributes["crashed"] = row[STATE_CRASHED] != 0.0
-            impact = row[STATE_HAS_IMPACT] != 0.0
-            attributes["impact"] = np.array([row[STATE_IMPACT_X], row[STATE_IMPACT_Y]]) if impact else None
-            attributes["lane_index"], attributes["lane"] = keys[lane], lanes[lane]
-            if type(vehicle) is traffic_class:
-                attributes["target_lane_index"], attributes["timer"] = keys[target], timer
+            write_state(vehicle, row, keys[lane], lanes[lane], keys[target] if type(vehicle) is traffic_class else None,
+                        timer)
 
+    def scatter_row(self, i: int, arrays: RoadArrays, traffic_class: type) -> None:
+        """`scatter` of vehicle i alone."""
+        vehicle, lane, target = self.vehicles[i], int(self.lanes[i]), int(self.targets[i])
+        keys = arrays.table.keys
+        write_state(vehicle, self.state[i].tolist(), keys[lane], arrays.lanes[lane],
+                    keys[target] if type(vehicle) is traffic_class else None, float(self.timers[i]))
+
+def write_state(vehicle, row: list, lane_index: tuple, lane, target_lane_index: tuple | None, timer: float) -> None:
+    """One vehicle's row of `TrafficArrays.state` and its lanes into its object: into the instance
+    dictionary, since these writes make the object equal to the arrays, which `traffic.TrackedWrites`
+    would take for a change (and `traffic.ArrayView` would answer by reading the arrays again).
+    `target_lane_index` None: not a traffic vehicle (no target lane or lane-change timer)."""
+    attributes = vehicle.__dict__
+    position, action = attributes["position"], attributes["action"]
+    position[0], position[1] = row[STATE_X], row[STATE_Y]
+    attributes["heading"], attributes["speed"] = row[STATE_HEADING], row[STATE_SPEED]
+    action["acceleration"], action["steering"] = row[STATE_ACCELERATION], row[STATE_STEERING]
+    attributes["crashed"] = row[STATE_CRASHED] != 0.0
+    impact = row[STATE_HAS_IMPACT] != 0.0
+    attributes["impact"] = np.array([row[STATE_IMPACT_X], row[STATE_IMPACT_Y]]) if impact else None
+    attributes["lane_index"], attributes["lane"] = lane_index, lane
+    if target_lane_index is not None:
+        attributes["target_lane_index"], attributes["timer"] = target_lane_index, timer
 
 def route_spec_of(route: list | None, numbers: dict) -> list[tuple[int, int]]:
     """A route as `sim.core.regulation.route_table` reads it: per planned road, its number in the
