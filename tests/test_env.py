@@ -128,6 +128,28 @@ def test_rgb_array_render_returns_a_frame():
     env.close()
 
 
+def test_a_render_after_steps_draws_the_arrays_state(monkeypatch):
+    """The renderer reads the vehicles' objects, which are views of the road's arrays
+    (`traffic.ArrayView`): its frame is the one drawn after writing every object back."""
+    from mtsafe_bench.sim.drivers import RuleBasedDriver
+    from mtsafe_bench.sim.traffic import SpatialRoad
+
+    def frame() -> np.ndarray:
+        env = gym.make("mtsafe_bench/MediumMean-v0", render_mode="rgb_array")
+        env.reset(seed=0)
+        driver = RuleBasedDriver()
+        for _ in range(15):
+            env.step(driver.act(env.unwrapped))
+        image = env.render()
+        env.close()
+        return image
+
+    lazy = frame()
+    release = SpatialRoad.release
+    monkeypatch.setattr(SpatialRoad, "release", lambda self: release(self) or self.write_back())
+    assert np.array_equal(lazy, frame())
+
+
 def test_the_ego_never_reverses():
     env = gym.make("mtsafe_bench/EasySparse-v0")
     env.reset(seed=0)
