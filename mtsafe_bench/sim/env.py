@@ -154,7 +154,7 @@ class SafeDrivingEnv(AbstractEnv):
         if np.any(distance[near] < SPAWN_CLEARANCE):
             return False
         for i in np.flatnonzero(near).tolist():
-            along, across = lane.local_coordinates(vehicles[i].position)
+            along, across = lane.local_coordinates(positions[i])  # the arrays' where given: no object is written
             if abs(across) < lane.width_at(along) / 2 and abs(along - s) < SPAWN_GAP:
                 return False
         return True
