@@ -259,6 +259,7 @@ class TrafficArrays:
         write_state(vehicle, self.state[i].tolist(), keys[lane], arrays.lanes[lane],
                     keys[target] if type(vehicle) is traffic_class else None, float(self.timers[i]))
 
+
 def write_state(vehicle, row: list, lane_index: tuple, lane, target_lane_index: tuple | None, timer: float) -> None:
     """One vehicle's row of `TrafficArrays.state` and its lanes into its object: into the instance
     dictionary, since these writes make the object equal to the arrays, which `traffic.TrackedWrites`
@@ -275,6 +276,7 @@ def write_state(vehicle, row: list, lane_index: tuple, lane, target_lane_index: 
     attributes["lane_index"], attributes["lane"] = lane_index, lane
     if target_lane_index is not None:
         attributes["target_lane_index"], attributes["timer"] = target_lane_index, timer
+
 
 def route_spec_of(route: list | None, numbers: dict) -> list[tuple[int, int]]:
     """A route as `sim.core.regulation.route_table` reads it: per planned road, its number in the
