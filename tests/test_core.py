@@ -382,7 +382,7 @@ def test_holding_the_vehicles_in_arrays_across_substeps_changes_no_bit(task, mon
         from mtsafe_bench.sim.traffic import FastRoad
 
         def on_objects(self, arrays, held):
-            self._write_back()
+            self.write_back()
             self._enforce_road_rules()
             held.read_target_speeds()
 

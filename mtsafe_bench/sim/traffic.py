@@ -448,10 +448,6 @@ class SpatialRoad(Road):
         self._sync_all()
         return self.__dict__
 
-    def write_back(self) -> None:
-        """Write every vehicle the arrays are ahead of (for a renderer drawing between substeps)."""
-        self._write_back()
-
     def _sync_all(self) -> None:
         """Write every object still behind the held arrays (before the arrays are dropped)."""
         behind = self._behind
@@ -463,12 +459,13 @@ class SpatialRoad(Road):
 
     def _scatter(self) -> None:
         """Write the held arrays back into the objects and drop them (the next substep gathers)."""
-        self._write_back()
+        self.write_back()
         self._held = None
 
-    def _write_back(self) -> None:
-        """Write the held arrays back into the objects where they are newer (the positions cache is
-        then stale). The road's own writes leave `_stale` as they found it."""
+    def write_back(self) -> None:
+        """Write the held arrays back into every object they are newer than (mid-step, for a renderer
+        drawing between substeps, too; the positions cache is then stale). The road's own writes
+        leave `_stale` as they found it."""
         if self._held is not None and self._ahead:
             stale = self._stale
             self._behind = {}
@@ -502,7 +499,7 @@ class SpatialRoad(Road):
     def _done(self) -> None:
         """After a substep's act or step: write the objects back unless asked to hold them."""
         if not self._holding:
-            self._write_back()
+            self.write_back()
 
     def act(self) -> None:
         """`Road.act`: each traffic vehicle's road following in Python, in the vehicles' order (it may
@@ -672,7 +669,7 @@ class FastRoad(RegulatedRoad, SpatialRoad):
         arrays, held = self.compiled_vehicles(), self._held
         if arrays is not None and held is not None and held.describes(self.vehicles, self.objects):
             return self._enforce_on_arrays(arrays, held)
-        self._write_back()
+        self.write_back()
         stale = self._stale
         self._enforce_road_rules()
         if self._held is not None:
