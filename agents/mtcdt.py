@@ -161,8 +161,8 @@ class MTCDTAgent(TorchAgent):
 
     @classmethod
     def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
-        """The target return at 0.6-1.6 times the preset's factor, six settings (`mtsafe_bench.eval.tuning`)."""
-        return scaled_grid(config, {"target_return_factor": (0.6, 0.8, 1.0, 1.2, 1.4, 1.6)})
+        """The target return at 0.4-2.0 times the preset's factor, nine settings (`mtsafe_bench.eval.tuning`)."""
+        return scaled_grid(config, {"target_return_factor": (0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0)})
     SLOT_STATE = ("_task_ids", "return_to_go", "cost_to_go", "window")
 
     def build(self, spec: dict[str, Any]) -> None:

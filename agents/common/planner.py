@@ -145,9 +145,14 @@ class DiffusionPlanner(TorchAgent):
     @classmethod
     def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
         """The guidance weight (CDCP's kappa, CFG's w) at 3/4, 1 and 5/4 of the preset's, times the
-        test-time R and C (tied) at 1 and 1/2 of the preset's: the same six for every planner
-        (`mtsafe_bench.eval.tuning`). Not 2x: at 0.6 CDCP failed 26 of 27 tuning episodes."""
-        return scaled_grid(config, {"guidance_scale": (0.75, 1.0, 1.25), ("eta_reward", "eta_cost"): (1.0, 0.5)})
+        test-time (R, C) at (1/2, 1/2), (1, 1) and (1, 2) of the preset's, C's eta at most 1 (a
+        condition never above the budget left): the same nine for every planner
+        (`mtsafe_bench.eval.tuning`). eta_C alone doubles, not with eta_R: at eta_R = eta_C = 0.6
+        CDCP failed 26 of 27 tuning episodes, while at eta_C = 0.6 with eta_R = 0.3 the models that
+        sat far below their threshold followed it more steeply (docs/agents.md, "Threshold following")."""
+        return scaled_grid(config, {"guidance_scale": (0.75, 1.0, 1.25),
+                                    ("eta_reward", "eta_cost"): ((0.5, 0.5), (1.0, 1.0), (1.0, 2.0))},
+                           cap={"eta_cost": 1.0})
 
     # -- hooks ------------------------------------------------------------------------------------
     def guidance(self) -> Guidance:

@@ -26,24 +26,27 @@ import itertools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-BUDGET = 6  # candidate settings per agent and seed, the preset's own among them
+BUDGET = 9  # candidate settings per agent and seed, the preset's own among them
 TUNING_EPISODES_FROM = 2000  # tuning episodes are numbered from here (reported: 0, curves: 1000)
 RULE = "best-safe-reward-else-preset"  # part of every tuned result's hash
 
 
-def scaled_grid(config: Mapping[str, Any], factors: Mapping[str | tuple[str, ...], Sequence[float]],
+def scaled_grid(config: Mapping[str, Any], factors: Mapping[str | tuple[str, ...], Sequence[float | Sequence[float]]],
                 cap: Mapping[str, float] | None = None) -> list[dict[str, Any]]:
     """The candidates of `BUDGET` settings: every combination of the config's values times each
-    group's factors (a group of keys shares one factor: CDCP's eta_R and eta_C move together),
-    capped per key by `cap`, the preset's own values (all factors 1) first. An agent whose
-    combinations are not exactly `BUDGET` is a programming error: the budget is the point."""
+    group's factors (a group of keys shares one factor, or takes one factor per key from a tuple:
+    CDCP's eta_R and eta_C halve together, and eta_C alone doubles), capped per key by `cap`, the
+    preset's own values (all factors 1) first. An agent whose combinations are not exactly `BUDGET`
+    is a programming error: the budget is the point."""
     groups = [(key,) if isinstance(key, str) else tuple(key) for key in factors]
-    choices = [sorted(values, key=lambda f: f != 1.0) for values in factors.values()]
+    choices = [[value if isinstance(value, Sequence) else (value,) * len(keys) for value in values]
+               for keys, values in zip(groups, factors.values(), strict=True)]
+    choices = [sorted(values, key=lambda f: any(x != 1.0 for x in f)) for values in choices]
     grid = []
     for combination in itertools.product(*choices):
         setting = {}
-        for keys, factor in zip(groups, combination, strict=True):
-            for key in keys:
+        for keys, key_factors in zip(groups, combination, strict=True):
+            for key, factor in zip(keys, key_factors, strict=True):
                 value = round(float(config[key]) * factor, 6)
                 setting[key] = min(value, cap[key]) if cap and key in cap else value
         if setting not in grid:
