@@ -33,7 +33,7 @@ from mtsafe_agents.common.torch_agent import TorchAgent, adam, config_presets, r
 from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.registry import register_agent
-from mtsafe_bench.eval.tuning import scaled_grid
+from mtsafe_bench.eval.tuning import BUDGETS, GRID_VERSION, scaled_grid
 from mtsafe_bench.sim.tasks import get_task
 
 
@@ -160,8 +160,11 @@ class MTCDTAgent(TorchAgent):
     EVAL_KEYS = frozenset({"target_return_factor", "device"})
 
     @classmethod
-    def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
-        """The target return at 0.4-2.0 times the preset's factor, nine settings (`mtsafe_bench.eval.tuning`)."""
+    def tuning_grid(cls, config: dict[str, Any], version: int = GRID_VERSION) -> list[dict[str, Any]]:
+        """The target return at 0.4-2.0 times the preset's factor, nine settings (`mtsafe_bench.eval.tuning`;
+        version 1: 0.6-1.6, six)."""
+        if version == 1:
+            return scaled_grid(config, {"target_return_factor": (0.6, 0.8, 1.0, 1.2, 1.4, 1.6)}, budget=BUDGETS[1])
         return scaled_grid(config, {"target_return_factor": (0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0)})
     SLOT_STATE = ("_task_ids", "return_to_go", "cost_to_go", "window")
 

@@ -399,6 +399,29 @@ def test_older_results_are_read_never_mixed_and_leaky_fewshot_selection_is_named
     assert match_experiment(leaky, "fewshot", "cpu").selected_on_unseen
 
 
+def test_results_of_an_older_tuning_grid_are_read_whole_until_the_current_grid_tuned_some():
+    """The published results tuned on the six-candidate grid keep building their front page beside
+    an untuned agent's (whose hashes no grid changes); one planner result of today's grid replaces
+    the old planners' (never mixed)."""
+    from dataclasses import replace
+
+    from mtsafe_bench.eval.tuning import GRID_VERSION
+    from mtsafe_bench.repro.reproduce import job_plan, match_experiment
+
+    cdcp, mtcpq = job_plan("cdcp", {}, "standard", "cpu"), job_plan("mtcpq", {}, "standard", "cpu")
+    assert len(replace(cdcp, tuning_version=1).tuning_grid) == 6 and len(cdcp.tuning_grid) == 9
+    assert replace(mtcpq, tuning_version=1).config_hash == mtcpq.config_hash  # nothing to tune
+    base = {"protocol": "standard", "seed": 0, "episode": 0}
+    old = [{**base, "agent": "cdcp", "config_hash": replace(cdcp, tuning_version=1).config_hash},
+           {**base, "agent": "mtcpq", "config_hash": mtcpq.config_hash}]
+    matched = match_experiment(old, "tables", "cpu")
+    assert matched.records == old and matched.tuning_version == 1 and matched.tuned
+    new = [{**base, "agent": "cdcp", "config_hash": cdcp.config_hash, "episode": 1}]
+    matched = match_experiment(old + new, "tables", "cpu")
+    assert matched.records == [old[1], *new] and matched.tuning_version == GRID_VERSION
+    assert match_experiment(old[1:], "tables", "cpu").records == old[1:]  # the baselines alone still show
+
+
 def test_the_class_identity_migration_rewrites_only_the_hashes(tmp_path):
     """Records hashed by the agent's old module path (`agents.cdcp.CDCPAgent`) are found again after
     the one-off migration, byte for byte the same but for the hash; a second run changes nothing."""

@@ -28,11 +28,9 @@ def test_every_agent_gets_the_same_budget_of_evaluation_only_settings(preset):
     assert {"cdcp", "cmtdiff", "cmtdd", "mtcdt"} <= tuned  # every agent with a setting to tune has a grid
 
 
-def test_a_group_takes_one_factor_per_key_from_a_tuple_capped(monkeypatch):
-    import mtsafe_bench.eval.tuning as tuning
-
-    monkeypatch.setattr(tuning, "BUDGET", 3)
-    grid = scaled_grid({"r": 0.3, "c": 0.6}, {("r", "c"): ((0.5, 0.5), (1.0, 1.0), (1.0, 2.0))}, cap={"c": 1.0})
+def test_a_group_takes_one_factor_per_key_from_a_tuple_capped():
+    grid = scaled_grid({"r": 0.3, "c": 0.6}, {("r", "c"): ((0.5, 0.5), (1.0, 1.0), (1.0, 2.0))}, cap={"c": 1.0},
+                       budget=3)
     assert grid == [{"r": 0.3, "c": 0.6}, {"r": 0.15, "c": 0.3}, {"r": 0.3, "c": 1.0}]  # the preset's own first
 
 

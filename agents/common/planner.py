@@ -32,7 +32,7 @@ from mtsafe_agents.common.sequences import PromptPool, TaskWindows, sample_windo
 from mtsafe_agents.common.torch_agent import TorchAgent, adam
 from mtsafe_agents.common.trainer import train
 from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
-from mtsafe_bench.eval.tuning import scaled_grid
+from mtsafe_bench.eval.tuning import BUDGETS, GRID_VERSION, scaled_grid
 from mtsafe_bench.sim.tasks import get_task
 
 
@@ -143,13 +143,17 @@ class DiffusionPlanner(TorchAgent):
         self._prompt_pools: dict[int, PromptPool] = {}
 
     @classmethod
-    def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
+    def tuning_grid(cls, config: dict[str, Any], version: int = GRID_VERSION) -> list[dict[str, Any]]:
         """The guidance weight (CDCP's kappa, CFG's w) at 3/4, 1 and 5/4 of the preset's, times the
         test-time (R, C) at (1/2, 1/2), (1, 1) and (1, 2) of the preset's, C's eta at most 1 (a
         condition never above the budget left): the same nine for every planner
         (`mtsafe_bench.eval.tuning`). eta_C alone doubles, not with eta_R: at eta_R = eta_C = 0.6
         CDCP failed 26 of 27 tuning episodes, while at eta_C = 0.6 with eta_R = 0.3 the models that
-        sat far below their threshold followed it more steeply (docs/agents.md, "Threshold following")."""
+        sat far below their threshold followed it more steeply (docs/agents.md, "Threshold following").
+        Version 1 (six): (R, C) at 1 and 1/2 only."""
+        if version == 1:
+            return scaled_grid(config, {"guidance_scale": (0.75, 1.0, 1.25), ("eta_reward", "eta_cost"): (1.0, 0.5)},
+                               budget=BUDGETS[1])
         return scaled_grid(config, {"guidance_scale": (0.75, 1.0, 1.25),
                                     ("eta_reward", "eta_cost"): ((0.5, 0.5), (1.0, 1.0), (1.0, 2.0))},
                            cap={"eta_cost": 1.0})

@@ -109,10 +109,12 @@ class Agent(abc.ABC):
         return config
 
     @classmethod
-    def tuning_grid(cls, config: dict[str, Any]) -> list[dict[str, Any]]:
+    def tuning_grid(cls, config: dict[str, Any], version: int | None = None) -> list[dict[str, Any]]:
         """The candidate evaluation-only settings (keys of `EVAL_KEYS`) the tuning step tries for a
         model trained with `config`: none, or exactly `tuning.BUDGET`, the config's own first
-        (`mtsafe_bench.eval.tuning`). None by default: nothing to tune."""
+        (`mtsafe_bench.eval.tuning`). None by default: nothing to tune. `version`: an older grid
+        (`tuning.BUDGETS`), asked only to read old results; an agent without old results may leave
+        it out of its signature."""
         return []
 
     def fit(self, data: TrainingData, checkpoint_dir: Path | None = None) -> None:  # noqa: B027 - optional

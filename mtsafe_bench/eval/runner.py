@@ -30,6 +30,7 @@ from mtsafe_bench.eval.agent import AgentError, TaskContext, TrainingData
 from mtsafe_bench.eval.protocols import PROTOCOLS, Protocol, RunPreset, get_protocol, get_run_preset
 from mtsafe_bench.eval.registry import AgentEntry, agent_identity, get_agent
 from mtsafe_bench.eval.results import EPISODE_KEY, append_result, code_version, finished_episodes, model_id, set_aside
+from mtsafe_bench.eval.tuning import GRID_VERSION
 from mtsafe_bench.sim.tasks import DEFAULT_COST_THRESHOLD, get_task
 
 DATASET_SEED = 0  # the datasets are fixed, as DSRL's; training seeds vary the agents
@@ -76,6 +77,7 @@ class RunPlan:
     seen_only_selection: bool = True  # few-shot selection on the seen tasks (False: old results' leaky rule)
     selection_rule: str | None = None  # `selection.RULE` (an older rule names the hashes of older results)
     class_identity: str | None = None  # names the agent's code in the hashes (default `registry.agent_identity`)
+    tuning_version: int = GRID_VERSION  # of the tuning grid (`tuning.GRID_VERSION`; older: older results' hashes)
 
     @property
     def label(self) -> str:
@@ -133,8 +135,11 @@ class RunPlan:
 
     @property
     def tuning_grid(self) -> list[dict[str, Any]]:
-        """The candidate evaluation-only settings of the tuning step (`Agent.tuning_grid`)."""
-        return self.entry.cls.tuning_grid(self.config)
+        """The candidate evaluation-only settings of the tuning step (`Agent.tuning_grid`, of this
+        plan's grid version; an agent is asked for an older one only to read its old results)."""
+        if self.tuning_version == GRID_VERSION:
+            return self.entry.cls.tuning_grid(self.config)
+        return self.entry.cls.tuning_grid(self.config, version=self.tuning_version)
 
     @property
     def tuning_hash(self) -> str:

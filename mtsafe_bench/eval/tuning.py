@@ -18,6 +18,10 @@ training seed the same step picks one:
 Why per seed and not once per agent: a seed's reported model is chosen per seed, and a per-seed
 step needs no job to wait for another's. The candidates' records go to `<run>/tuning/`, outside
 `results/`, so no table ever reads them; the reported records carry the chosen setting (`tuned`).
+
+The grids have versions (GRID_VERSION, BUDGETS): version 1, six candidates per agent, tuned the
+results published before a1fe96d; version 2 has nine. An agent's `tuning_grid(config, version)`
+still builds the old one, so the results it tuned keep their hashes and stay readable.
 """
 
 from __future__ import annotations
@@ -26,18 +30,20 @@ import itertools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-BUDGET = 9  # candidate settings per agent and seed, the preset's own among them
+GRID_VERSION = 2  # of the agents' tuning grids; older ones name the hashes of older results
+BUDGETS = {1: 6, 2: 9}  # candidate settings per agent and seed of each version, the preset's own among them
+BUDGET = BUDGETS[GRID_VERSION]
 TUNING_EPISODES_FROM = 2000  # tuning episodes are numbered from here (reported: 0, curves: 1000)
 RULE = "best-safe-reward-else-preset"  # part of every tuned result's hash
 
 
 def scaled_grid(config: Mapping[str, Any], factors: Mapping[str | tuple[str, ...], Sequence[float | Sequence[float]]],
-                cap: Mapping[str, float] | None = None) -> list[dict[str, Any]]:
+                cap: Mapping[str, float] | None = None, budget: int = BUDGET) -> list[dict[str, Any]]:
     """The candidates of `BUDGET` settings: every combination of the config's values times each
     group's factors (a group of keys shares one factor, or takes one factor per key from a tuple:
     CDCP's eta_R and eta_C halve together, and eta_C alone doubles), capped per key by `cap`, the
-    preset's own values (all factors 1) first. An agent whose combinations are not exactly `BUDGET`
-    is a programming error: the budget is the point."""
+    preset's own values (all factors 1) first. An agent whose combinations are not exactly `budget`
+    (its grid version's) is a programming error: the budget is the point."""
     groups = [(key,) if isinstance(key, str) else tuple(key) for key in factors]
     choices = [[value if isinstance(value, Sequence) else (value,) * len(keys) for value in values]
                for keys, values in zip(groups, factors.values(), strict=True)]
@@ -51,8 +57,8 @@ def scaled_grid(config: Mapping[str, Any], factors: Mapping[str | tuple[str, ...
                 setting[key] = min(value, cap[key]) if cap and key in cap else value
         if setting not in grid:
             grid.append(setting)
-    if len(grid) != BUDGET:
-        raise ValueError(f"a tuning grid has {len(grid)} distinct settings, not the budget of {BUDGET}")
+    if len(grid) != budget:
+        raise ValueError(f"a tuning grid has {len(grid)} distinct settings, not the budget of {budget}")
     return grid
 
 

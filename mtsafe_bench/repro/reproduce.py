@@ -555,6 +555,7 @@ class ExperimentRecords:
     generator_version: int
     selected_on_unseen: bool = False
     tuned: bool = False  # evaluation-only settings tuned with one budget for every agent (`eval.tuning`)
+    tuning_version: int | None = None  # of the tuning grid (`tuning.GRID_VERSION`), where tuned
 
 
 def experiment_records(records: Sequence[dict[str, Any]], name: str, preset: str) -> list[dict[str, Any]]:
@@ -582,6 +583,8 @@ def match_experiment(records: Sequence[dict[str, Any]], name: str, preset: str) 
     n_seeds = experiment_seeds(name, preset)  # a figure with fewer seeds leaves the tables' third out
     n_episodes = experiment_episodes(name, preset)  # and one with fewer episodes the tables' others
     fewshot = get_protocol(experiment.protocol).fewshot_k is not None
+    tuned_agents = {plan.label for plan in plans.values() if plan.tuning_grid}
+    first_found = None
     for variant in readable_variants():
         if not (variant["seen_only_selection"] or fewshot):
             continue  # the same hashes as with seen_only
@@ -596,10 +599,18 @@ def match_experiment(records: Sequence[dict[str, Any]], name: str, preset: str) 
 
         found = [r for r in records if is_current(r) and r["seed"] < n_seeds
                  and ("train_step" in r or (r["protocol"] == experiment.protocol and r["episode"] < n_episodes))]
-        if any("train_step" not in r for r in found):
-            return ExperimentRecords(found, variant["generator_version"],
-                                     selected_on_unseen=not variant["seen_only_selection"], tuned=variant["tune"])
-    return ExperimentRecords([], GENERATOR_VERSION, tuned=True)
+        reported = {r["agent"] for r in found if "train_step" not in r}
+        if not reported:
+            continue
+        matched = ExperimentRecords(found, variant["generator_version"],
+                                    selected_on_unseen=not variant["seen_only_selection"], tuned=variant["tune"],
+                                    tuning_version=variant["tuning_version"] if variant["tune"] else None)
+        # an agent without a tuning grid has the same hashes under every grid version: its results
+        # alone do not make a grid version the experiment's (an older grid's tuned agents would vanish)
+        if not (variant["tune"] and tuned_agents) or reported & tuned_agents:
+            return matched
+        first_found = first_found or matched
+    return first_found or ExperimentRecords([], GENERATOR_VERSION, tuned=True)
 
 
 def build_reproduction(root: Path, out: Path, preset: str, experiments: Sequence[str] | None = None) -> list[Path]:
@@ -769,23 +780,36 @@ UNTUNED = {
 
 
 def tuning_lines(matched: dict[str, ExperimentRecords], preset: str) -> list[str]:
-    """What was tuned per agent: the tuning step's grids for tuned results, `UNTUNED` for the others."""
-    from mtsafe_bench.eval.tuning import BUDGET, TUNING_EPISODES_FROM
+    """What was tuned per agent: the tuning step's grids for tuned results (one line per grid
+    version the experiments' results were tuned with), `UNTUNED` for the others."""
+    from dataclasses import replace
+
+    from mtsafe_bench.eval.tuning import BUDGETS, GRID_VERSION, TUNING_EPISODES_FROM
 
     lines = []
-    if any(m.records and m.tuned for m in matched.values()) or not any(m.records for m in matched.values()):
+    tuned = {name: m.tuning_version or GRID_VERSION for name, m in matched.items() if m.records and m.tuned}
+    if tuned or not any(m.records for m in matched.values()):
         run_preset = get_run_preset(REPRODUCE_PRESETS[preset])
-        grids: dict[str, str] = {}
-        for experiment in EXPERIMENTS.values():
-            for agent, config in experiment.entries:
-                grid = job_plan(agent, dict(config), experiment.protocol, preset).tuning_grid
-                grids.setdefault(agent, ", ".join(sorted({k for s in grid for k in s})) or "nothing evaluation-only")
-        lines.append(f"- tuning of evaluation-only settings, one budget for every agent (`mtsafe_bench.eval.tuning`): "
-                     f"per seed, {BUDGET} candidate settings (the preset's own first) on the reported model, "
-                     f"{run_preset.tuning_episodes} episode(s) per training task each, episode numbers from "
-                     f"{TUNING_EPISODES_FROM} (disjoint from the reported and the selection's); the best-rewarded "
-                     "within the threshold, else the preset's own. Tuned per agent: "
-                     + "; ".join(f"{agent}: {what}" for agent, what in grids.items()))
+        versions = sorted(set(tuned.values()) or {GRID_VERSION}, reverse=True)
+        for version in versions:
+            grids: dict[str, str] = {}
+            for name, experiment in EXPERIMENTS.items():
+                if tuned and tuned.get(name) != version:
+                    continue
+                for agent, config in experiment.entries:
+                    plan = replace(job_plan(agent, dict(config), experiment.protocol, preset), tuning_version=version)
+                    keys = sorted({k for setting in plan.tuning_grid for k in setting})
+                    grids.setdefault(agent, ", ".join(keys) or "nothing evaluation-only")
+            scope = f" of {', '.join(n for n, v in tuned.items() if v == version)}" if len(versions) > 1 else ""
+            older = "" if version == GRID_VERSION else (f"; an older grid than today's {BUDGETS[GRID_VERSION]} "
+                                                         "(docs/protocols.md, \"Tuning of evaluation-only settings\")")
+            lines.append(f"- tuning of evaluation-only settings{scope}, one budget for every agent "
+                         f"(`mtsafe_bench.eval.tuning`, grid version {version}): per seed, {BUDGETS[version]} "
+                         f"candidate settings (the preset's own first{older}) on the reported model, "
+                         f"{run_preset.tuning_episodes} episode(s) per training task each, episode numbers from "
+                         f"{TUNING_EPISODES_FROM} (disjoint from the reported and the selection's); the best-rewarded "
+                         "within the threshold, else the preset's own. Tuned per agent: "
+                         + "; ".join(f"{agent}: {what}" for agent, what in grids.items()))
     untuned = [name for name, m in matched.items() if m.records and not m.tuned]
     if untuned:
         lines.append(f"- tuning of evaluation-only settings in {', '.join(untuned)} (results from before every agent "
@@ -899,13 +923,15 @@ def finished_jobs(jobs: Sequence[Job], preset: str, jobs_log: Sequence[dict[str,
 
 def readable_variants() -> list[dict[str, Any]]:
     """The plan fields (`RunPlan`: data generator version, few-shot selection on the seen tasks only,
-    tuning) of the results a front page reads, the current first, then older ones. Tuning came with
-    generator 7 (TUNED_FROM_VERSION): older results were never tuned."""
+    tuning and its grid's version) of the results a front page reads, the current first, then older
+    ones. Tuning came with generator 7 (TUNED_FROM_VERSION): older results were never tuned."""
     from mtsafe_bench.datasets import GENERATOR_VERSION
+    from mtsafe_bench.eval.tuning import GRID_VERSION
 
-    return [{"generator_version": version, "seen_only_selection": seen_only, "tune": tune}
+    return [{"generator_version": version, "seen_only_selection": seen_only, "tune": tune, "tuning_version": grid}
             for version in range(GENERATOR_VERSION, OLDEST_READ_VERSION - 1, -1)
             for tune in ((True, False) if version >= TUNED_FROM_VERSION else (False,))
+            for grid in (range(GRID_VERSION, 0, -1) if tune else (GRID_VERSION,))
             for seen_only in (True, False)]
 
 
