@@ -6,8 +6,9 @@ the following `step` call resets that scene and returns the first observation of
 with zero reward and cost, whatever action it was given), `reset(seed=s)` seeds scene i with
 s + i (or takes a list), and the infos are batched with their `_key` masks: `info["cost"]` is an
 array of the N per-step costs. The scenes step one after the other in one call; each scene's
-traffic runs in the compiled kernels of `sim.core`. Batching the kernels across the scenes (one
-kernel call for all N) is issue 25's next step.
+traffic runs in the compiled kernels of `sim.core`, and the Python around them (the traffic
+management, the scene, the substeps' glue) runs once per scene: about 60% of a batched step
+(`benchmarks/kernel_share.py`, docs/performance.md).
 """
 
 from __future__ import annotations
