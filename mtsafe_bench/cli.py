@@ -225,14 +225,11 @@ def _published(args: argparse.Namespace) -> dict[str, list[dict]]:
 
 
 def _reproduce_command(args: argparse.Namespace) -> int:
-    from mtsafe_bench.repro.reproduce import (
-        EXPERIMENTS,
-        TimeBudget,
-        build_reproduction,
-        estimate_seconds,
-        plan_jobs,
-        reproduce,
-    )
+    from mtsafe_bench.repro.estimates import estimate_seconds
+    from mtsafe_bench.repro.experiments import EXPERIMENTS
+    from mtsafe_bench.repro.front_page import build_reproduction
+    from mtsafe_bench.repro.jobs import plan_jobs
+    from mtsafe_bench.repro.reproduce import TimeBudget, reproduce
 
     experiments = args.only.split(",") if args.only else None
     agents = args.agents.split(",") if args.agents else None
@@ -247,14 +244,9 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             _data_folder()
     if args.dry_run:
         from mtsafe_bench.eval.results import cpu_model, read_results
-        from mtsafe_bench.repro.reproduce import (
-            JOB_LOG,
-            RECENT_JOBS,
-            episode_lengths,
-            finished_jobs,
-            job_factor,
-            machine_factor,
-        )
+        from mtsafe_bench.repro.estimates import RECENT_JOBS, episode_lengths, job_factor, machine_factor
+        from mtsafe_bench.repro.jobs import JOB_LOG
+        from mtsafe_bench.repro.records import finished_jobs
 
         jobs_log = read_results(root / JOB_LOG)
         done = finished_jobs(jobs, args.preset, jobs_log)
@@ -283,7 +275,7 @@ def _reproduce_command(args: argparse.Namespace) -> int:
             print(f"{head}, {len(done)} finished; the rest estimated {hours:.1f} h of one core "
                   f"(~{hours / max(args.workers, 1):.1f} h on {args.workers} workers{scaled}); trained models under "
                   f"{root} are not trained again, finished episodes are skipped")
-        from mtsafe_bench.repro.reproduce import power_lines
+        from mtsafe_bench.repro.front_page import power_lines
 
         print("\n" + "\n".join(power_lines(root, args.preset)))
         return 0

@@ -9,15 +9,11 @@ import pytest
 
 from mtsafe_bench.cli import main
 from mtsafe_bench.eval.results import cpu_model, read_results
-from mtsafe_bench.repro.reproduce import (
-    TABLE_AGENTS,
-    busy_seconds,
-    experiment_records,
-    finished_jobs,
-    plan_jobs,
-    protocol_episodes,
-    reproduce,
-)
+from mtsafe_bench.repro.estimates import busy_seconds
+from mtsafe_bench.repro.experiments import TABLE_AGENTS
+from mtsafe_bench.repro.jobs import plan_jobs, protocol_episodes
+from mtsafe_bench.repro.records import experiment_records, finished_jobs
+from mtsafe_bench.repro.reproduce import reproduce
 from mtsafe_bench.sim.tasks import TASKS
 
 
@@ -99,7 +95,7 @@ def test_an_experiment_reads_only_its_current_configuration():
 
 
 def test_the_front_page_names_each_seeds_selected_step():
-    from mtsafe_bench.repro.reproduce import selection_lines
+    from mtsafe_bench.repro.front_page import selection_lines
 
     def record(seed, protocol="standard", **extra):
         return {"agent": "cdcp", "protocol": protocol, "seed": seed, **extra}
@@ -117,10 +113,10 @@ def test_experiments_with_fewer_episodes_read_only_theirs(monkeypatch):
     """With EVALUATION_EPISODES of, say, Tables I-II 3, Table III 2 per threshold and the figures 6,
     CDCP's standard results serve Tables I-II and the figures, so its job runs the most and each
     experiment reads only its own episodes."""
-    import mtsafe_bench.repro.reproduce as reproduce
+    import mtsafe_bench.repro.jobs as jobs
     from mtsafe_bench.eval.runner import plan_run
 
-    monkeypatch.setitem(reproduce.EVALUATION_EPISODES, "cpu", {"tables": 3, "thresholds": 2, "ablations": 6,
+    monkeypatch.setitem(jobs.EVALUATION_EPISODES, "cpu", {"tables": 3, "thresholds": 2, "ablations": 6,
                                                                "p_beta": 6})
     cdcp = next(j for j in plan_jobs("cpu") if j.label == "cdcp s0")
     assert protocol_episodes(cdcp, "cpu") == {"standard": 6, "thresholds": 2}
@@ -148,7 +144,7 @@ def test_the_estimate_takes_the_episode_lengths_a_run_has_measured(tmp_path):
     """A model that stands until the horizon evaluates 1000-step episodes: once a run has some, the
     dry run assumes them for the agent's other jobs (its label's, else its class's: CDCP's ablations)."""
     from mtsafe_bench.eval.results import append_result
-    from mtsafe_bench.repro.reproduce import EPISODE_STEPS, episode_lengths, estimate_seconds
+    from mtsafe_bench.repro.estimates import EPISODE_STEPS, episode_lengths, estimate_seconds
 
     for length in (900, 1100):
         append_result(tmp_path / "results" / "standard" / "cdcp-x.jsonl", {"agent": "cdcp", "length": length})
@@ -158,7 +154,7 @@ def test_the_estimate_takes_the_episode_lengths_a_run_has_measured(tmp_path):
     default, measured = estimate_seconds(job, "cpu")["eval_s"], estimate_seconds(job, "cpu", None, lengths)["eval_s"]
     assert measured == pytest.approx(default * 1000 / EPISODE_STEPS)
     # the job's own results configuration first: an evaluation-only change leaves older episodes beside
-    from mtsafe_bench.repro.reproduce import job_plan
+    from mtsafe_bench.repro.jobs import job_plan
 
     plan = job_plan(job.agent, dict(job.config), job.evaluations[0][1], "cpu", None)
     append_result(tmp_path / "results" / "standard" / "cdcp-nocost-y.jsonl",
@@ -171,7 +167,8 @@ def test_the_estimate_counts_only_the_episodes_a_run_has_not_recorded(tmp_path):
     """A resumed job costs what is left: its own protocol's records and those another protocol ran
     with the same model and settings (Table III's threshold 25 repeats Tables I-II's) come off."""
     from mtsafe_bench.eval.results import append_result
-    from mtsafe_bench.repro.reproduce import estimate_seconds, job_plan
+    from mtsafe_bench.repro.estimates import estimate_seconds
+    from mtsafe_bench.repro.jobs import job_plan
 
     job = next(j for j in plan_jobs("cpu") if j.label == "mtcdt s0")
     plans = {protocol: job_plan(job.agent, dict(job.config), protocol, "cpu", tmp_path)
@@ -201,7 +198,7 @@ def test_the_estimate_counts_only_the_episodes_a_run_has_not_recorded(tmp_path):
 
 
 def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
-    from mtsafe_bench.repro.reproduce import machine_factor, machines_line
+    from mtsafe_bench.repro.estimates import machine_factor, machines_line
 
     log = [{"job": "cdcp s0", "seconds": 300.0, "estimate_s": 100.0, "machine": "Slow CPU"},
            {"job": "mtcpq s0", "seconds": 100.0, "estimate_s": 100.0, "machine": "Slow CPU"},
@@ -226,7 +223,7 @@ def test_the_dry_run_scales_its_estimate_by_this_machines_finished_jobs():
 
 def test_the_power_lines_say_what_deciding_a_claim_would_take():
     from mtsafe_bench.common.stats import Needed
-    from mtsafe_bench.repro.reproduce import power_text
+    from mtsafe_bench.repro.front_page import power_text
 
     assert power_text(None, 10, 60.0) == ""
     assert power_text(Needed(15, 3), 10, 60.0) == "; ~15 would decide it (~5 min of one core per arm)"
@@ -251,7 +248,7 @@ def test_dry_run_lists_jobs_and_costs_without_running(capsys, tmp_path):
     assert "train ~   0.0 min" in lines["cmtdd s2"] and "train ~   0.0 min" not in lines["cmtdd s1"]
     # a job the job log calls finished costs nothing more
     from mtsafe_bench.eval.results import append_result
-    from mtsafe_bench.repro.reproduce import JOB_LOG, job_plan
+    from mtsafe_bench.repro.jobs import JOB_LOG, job_plan
 
     written = [str(job_plan("cmtdd", {}, protocol, "cpu", tmp_path).results_path)
                for protocol in ("standard", "thresholds")]
@@ -381,7 +378,8 @@ def test_older_results_are_read_never_mixed_and_leaky_fewshot_selection_is_named
     from dataclasses import replace
 
     from mtsafe_bench.datasets import GENERATOR_VERSION
-    from mtsafe_bench.repro.reproduce import job_plan, match_experiment
+    from mtsafe_bench.repro.jobs import job_plan
+    from mtsafe_bench.repro.records import match_experiment
 
     plan = job_plan("cdcp", {}, "standard", "cpu")
     old = [{"agent": "cdcp", "config_hash": replace(plan, generator_version=5, tune=False).config_hash,
@@ -406,7 +404,8 @@ def test_results_of_an_older_tuning_grid_are_read_whole_until_the_current_grid_t
     from dataclasses import replace
 
     from mtsafe_bench.eval.tuning import GRID_VERSION
-    from mtsafe_bench.repro.reproduce import job_plan, match_experiment
+    from mtsafe_bench.repro.jobs import job_plan
+    from mtsafe_bench.repro.records import match_experiment
 
     cdcp, mtcpq = job_plan("cdcp", {}, "standard", "cpu"), job_plan("mtcpq", {}, "standard", "cpu")
     assert len(replace(cdcp, tuning_version=1).tuning_grid) == 6 and len(cdcp.tuning_grid) == 9
@@ -427,8 +426,9 @@ def test_the_class_identity_migration_rewrites_only_the_hashes(tmp_path):
     the one-off migration, byte for byte the same but for the hash; a second run changes nothing."""
     from dataclasses import replace
 
+    from mtsafe_bench.repro.jobs import job_plan
     from mtsafe_bench.repro.migrate import old_identity, rename_class_identity
-    from mtsafe_bench.repro.reproduce import job_plan, match_experiment
+    from mtsafe_bench.repro.records import match_experiment
 
     plan = replace(job_plan("cdcp", {}, "standard", "cpu"), generator_version=5, tune=False)
     old = replace(plan, class_identity=old_identity(plan.entry.cls))
@@ -452,7 +452,7 @@ def test_the_class_identity_migration_rewrites_only_the_hashes(tmp_path):
 def test_results_of_an_older_generator_get_no_competence_section(tmp_path):
     """Their data are gone: without the run's dataset cards nothing is collected or compared."""
     from mtsafe_bench.datasets import GENERATOR_VERSION
-    from mtsafe_bench.repro.reproduce import competence_lines
+    from mtsafe_bench.repro.front_page import competence_lines
 
     record = {"agent": "cdcp", "task": "EasyMean", "seed": 0, "episode": 0, "crashed": False, "off_road": False,
               "arrived": True, "truncated": False, "reward": 1.0, "reward_min": 0.0, "reward_max": 2.0}

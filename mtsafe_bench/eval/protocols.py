@@ -78,7 +78,7 @@ RUN_PRESETS: dict[str, RunPreset] = {p.name: p for p in (
     # the `cpu` datasets (300 trajectories per task: 6 cannot teach a cost condition); 3 episodes per task
     # and seed (the protocols' 10 at `paper`) and 3 one-episode points per training curve keep
     # `mtsafe-bench run --preset cpu` short; `reproduce --preset cpu` evaluates the paper's 10 per task
-    # (reproduce.EVALUATION_EPISODES), ~8 h of 2 cores by the dry run's estimate (docs/performance.md)
+    # (repro.jobs.EVALUATION_EPISODES), 9-11 h of 2 cores at the published run's job times (docs/performance.md)
     RunPreset("cpu", dataset="cpu", agent="cpu", episodes=3, curve_episodes=1, curve_points=3),
     RunPreset("paper", dataset="full", agent="paper"),
 )}

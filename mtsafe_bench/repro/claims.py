@@ -296,7 +296,7 @@ RULE_TEXT = ("A verdict is \"yes\" or \"no\" only when the 95% bootstrap interva
 
 
 def experiment_frames(records: dict[str, list[dict[str, Any]]]) -> dict[str, pd.DataFrame]:
-    """Episode frames per experiment from its records (`reproduce.experiment_records`); training
+    """Episode frames per experiment from its records (`records.experiment_records`); training
     curves are left out."""
     out = {}
     for name, rows in records.items():

@@ -28,7 +28,8 @@ def hash_renames(preset: str = "cpu") -> dict[str, str]:
     """Old hash -> new hash of every results and curves file the reproduction's plans can write,
     over every readable data generator and few-shot selection rule."""
     from mtsafe_bench.repro.experiments import EXPERIMENTS
-    from mtsafe_bench.repro.reproduce import job_plan, readable_variants
+    from mtsafe_bench.repro.jobs import job_plan
+    from mtsafe_bench.repro.records import readable_variants
 
     renames: dict[str, str] = {}
     for experiment in EXPERIMENTS.values():
