@@ -6,13 +6,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from mtsafe_bench.eval.protocols import get_protocol, get_run_preset
 from mtsafe_bench.repro.jobs import BEAT_GAP_SECONDS, REPRODUCE_PRESETS, Job, job_plan, protocol_episodes
-
-if TYPE_CHECKING:
-    pass
 
 
 def episode_lengths(root: Path) -> dict[str, float]:

@@ -7,15 +7,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from mtsafe_bench.eval.protocols import get_protocol
 from mtsafe_bench.repro.experiments import EXPERIMENTS
 from mtsafe_bench.repro.jobs import Job, experiment_episodes, experiment_seeds, job_plan, protocol_episodes
-
-if TYPE_CHECKING:
-    pass
-
 
 OLDEST_READ_VERSION = 5  # results of data generators from this one on are still read (and named as such)
 TUNED_FROM_VERSION = 7  # results of this generator on may be tuned (`eval.tuning`)
@@ -23,8 +19,9 @@ TUNED_FROM_VERSION = 7  # results of this generator on may be tuned (`eval.tunin
 
 @dataclass(frozen=True)
 class ExperimentRecords:
-    """The records an experiment is built from, and what made them: the data generator's version
-    and whether its few-shot models were selected on the unseen tasks (the rule before 2026-12-16)."""
+    """The records an experiment is built from, and what made them: the data generator's version,
+    whether its few-shot models were selected on the unseen tasks (the rule before 2026-12-16), and
+    whether and on which grid its evaluation-only settings were tuned."""
 
     records: list[dict[str, Any]]
     generator_version: int

@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from mtsafe_bench.eval.protocols import get_run_preset
 from mtsafe_bench.repro.estimates import episode_lengths, estimate_seconds, job_factor
@@ -27,8 +27,6 @@ from mtsafe_bench.repro.jobs import (
 )
 from mtsafe_bench.repro.records import finished_jobs
 
-if TYPE_CHECKING:
-    pass
 
 def run_job(job: Job, preset: str, root: str) -> dict[str, Any]:
     """Train (or resume) the job's model and run all its evaluations; returns what it wrote."""
