@@ -1,6 +1,6 @@
 """How much of a batched step is compiled kernels, and the ceiling that leaves: N scenes of one task
-stepped by the native vector env (the scripted cautious drivers acting outside the timed calls, as in
-vector_speed.py), each kernel call timed.
+stepped by the native vector env as vector_speed.py steps them (the scripted cautious drivers acting
+outside the timed calls), each kernel call timed.
 
     python benchmarks/kernel_share.py [--task MediumMean] [--size 64] [--steps 150]
 
@@ -16,17 +16,16 @@ from __future__ import annotations
 import argparse
 import time
 import types
+from contextlib import contextmanager
 
-import gymnasium as gym
-import numpy as np
 from env_speed import STOCK, time_stock
+from vector_speed import time_vector
 
 import mtsafe_bench
 import mtsafe_bench.sim.network as network
 import mtsafe_bench.sim.scene as scene
 import mtsafe_bench.sim.traffic as traffic
 import mtsafe_bench.sim.traffic_arrays as traffic_arrays
-from mtsafe_bench.sim.drivers import CAUTIOUS, RuleBasedDriver
 
 # (module, name) of every kernel a step of the compiled traffic calls through a module attribute
 KERNELS = ((traffic, "act_traffic"), (traffic, "at_lane_end"), (traffic, "move_and_collide"),
@@ -60,32 +59,23 @@ def instrument(spent: dict[str, float]) -> None:
 
 
 def measure(task: str, size: int, calls: int) -> tuple[float, dict[str, float], float]:
-    """Seconds per scene-step, the kernels' seconds per scene-step, and the mean traffic."""
+    """Seconds per scene-step, the kernels' seconds per scene-step, and the mean traffic, over the
+    timed calls of `vector_speed.time_vector` (the cautious drivers)."""
     spent: dict[str, float] = {}
     instrument(spent)
-    env = gym.make_vec(f"mtsafe_bench/{task}-v0", num_envs=size, vectorization_mode="vector_entry_point")
-    env.reset(seed=0)
-    scenes = env.unwrapped.envs
-    drivers = [RuleBasedDriver(CAUTIOUS, seed=i) for i in range(size)]
-    done = np.zeros(size, dtype=bool)
-    elapsed, vehicles = 0.0, []
-    for call in range(calls + 5):  # 5 calls to load the cached kernels
-        actions = np.zeros((size, 2))
-        for i in np.flatnonzero(~done):
-            actions[i] = drivers[i].act(scenes[i])
-        for i in np.flatnonzero(done):
-            drivers[i].reset()
-        spent[ON] = call >= 5
-        start = time.perf_counter()
-        _, _, terminated, truncated, infos = env.step(actions)
-        if call >= 5:
-            elapsed += time.perf_counter() - start
-            vehicles.append(float(np.mean(infos["vehicles"])))
-        spent[ON] = False
-        done = terminated | truncated
-    steps = size * calls
+
+    @contextmanager
+    def kernels_timed():
+        spent[ON] = True
+        try:
+            yield
+        finally:
+            spent[ON] = False
+
+    rate, vehicles, _ = time_vector(task, size, calls, "cautious", around=kernels_timed)
     spent.pop(ON)
-    return elapsed / steps, {name: seconds / steps for name, seconds in spent.items()}, float(np.mean(vehicles))
+    steps = size * calls
+    return 1.0 / rate, {name: seconds / steps for name, seconds in spent.items()}, vehicles
 
 
 def main() -> None:

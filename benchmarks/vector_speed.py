@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 
 import gymnasium as gym
 import numpy as np
@@ -27,7 +29,10 @@ import mtsafe_bench
 from mtsafe_bench.sim.drivers import CAUTIOUS, RuleBasedDriver
 
 
-def time_vector(task: str, size: int, calls: int, policy: str) -> tuple[float, float, float]:
+def time_vector(task: str, size: int, calls: int, policy: str,
+                around: Callable[[], AbstractContextManager] = nullcontext) -> tuple[float, float, float]:
+    """Steps per second, the mean traffic and the steps per episode; `around()` is entered around
+    each timed `step` call after the warm-up (kernel_share.py times the kernels inside it)."""
     env = gym.make_vec(f"mtsafe_bench/{task}-v0", num_envs=size, vectorization_mode="vector_entry_point")
     env.reset(seed=0)
     scenes = env.unwrapped.envs
@@ -43,16 +48,17 @@ def time_vector(task: str, size: int, calls: int, policy: str) -> tuple[float, f
             chosen[i] = drivers[i].act(scenes[i])
         return chosen
 
-    def step() -> tuple[float, dict]:
+    def step(context: Callable[[], AbstractContextManager] = nullcontext) -> tuple[float, dict]:
         """One timed call: the drivers act outside the timing, and a scene that ended is reset by
         the call, its driver beforehand."""
         nonlocal done
         chosen = actions()
         for i in np.flatnonzero(done):
             drivers[i].reset()
-        start = time.perf_counter()
-        _, _, terminated, truncated, infos = env.step(chosen)
-        seconds = time.perf_counter() - start
+        with context():
+            start = time.perf_counter()
+            _, _, terminated, truncated, infos = env.step(chosen)
+            seconds = time.perf_counter() - start
         done = terminated | truncated
         return seconds, infos
 
@@ -60,7 +66,7 @@ def time_vector(task: str, size: int, calls: int, policy: str) -> tuple[float, f
         step()
     counts, ended, elapsed = [], 0, 0.0
     for _ in range(calls):
-        seconds, infos = step()
+        seconds, infos = step(around)
         elapsed += seconds
         counts.append(float(np.mean(infos["vehicles"])))
         ended += int(np.sum(done))
